@@ -36,11 +36,24 @@ def test_concurrent_misses_fit_once():
     assert all(r is results[0] for r in results)
 
 
-def test_new_revision_refits_and_old_entries_age_out():
+def test_new_revision_refits_and_only_the_newest_revision_is_kept():
     cache = FunctionCache(size=2)
     fits = {r: fit(np.array([float(r)]), np.array([1.0])) for r in range(1, 4)}
     for r in range(1, 4):
         assert cache.get((7, r), lambda r=r: fits[r]) is fits[r]
     assert cache.misses == 3
-    assert cache.get((7, 3), lambda: fits[1]) is fits[3]
-    assert cache.get((7, 1), lambda: fits[2]) is fits[2]  # revision 1 was evicted: refit
+    assert len(cache) == 1                                    # one entry per mapping
+    assert cache.get((7, 3), lambda: fits[1]) is fits[3]      # hit
+    assert cache.get((7, 1), lambda: fits[2]) is fits[2]      # an old revision: refit ...
+    assert cache.get((7, 3), lambda: fits[1]) is fits[3]      # ... which does not replace it
+
+
+def test_least_recently_used_mapping_ages_out():
+    cache = FunctionCache(size=2)
+    f = fit(np.array([1.0]), np.array([1.0]))
+    for mapping_id in (1, 2, 3):
+        cache.get((mapping_id, 1), lambda: f)
+    assert len(cache) == 2
+    built = []
+    cache.get((1, 1), lambda: built.append(1) or f)
+    assert built == [1]                                       # mapping 1 was evicted

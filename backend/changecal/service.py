@@ -30,7 +30,7 @@ from changecal import models as m
 from changecal import repository as repo
 from changecal import schemas as sc
 from changecal.config import Settings
-from changecal.db import Database
+from changecal.db import Database, WriterQueueTimeout
 from changecal.errors import Conflict, Invalid, NotFound, Unavailable
 from changecal.events import Notifier
 from changecal.method.stats import success_rates
@@ -56,27 +56,35 @@ class IdempotencyKey:
 
 
 class FunctionCache:
-    """Fitted change functions by (mapping id, revision); thread-safe, least recently used out.
+    """The newest fitted change function of each mapping; thread-safe, least recently used
+    mapping out.
 
-    The revision lives in the database and is bumped in the same transaction as every change
-    to a mapping or its tuples, so an entry can never be stale, in this process or another.
-    Requests that miss at the same moment wait for one fit instead of each fitting.
+    Keys are (mapping id, revision). The revision lives in the database and is bumped in the
+    same transaction as every change to a mapping or its tuples, so an entry can never be
+    stale, in this process or another. Only the newest revision of a mapping is kept: an older
+    one is never asked for again once a newer one was (a fit holds every knot, so keeping 256
+    revisions of a mapping with thousands of tuples was hundreds of MB). Requests that miss at
+    the same moment wait for one fit instead of each fitting.
     """
 
     def __init__(self, size: int) -> None:
         self._size = size
-        self._items: OrderedDict[tuple[int, int], method.FittedFunction] = OrderedDict()
+        self._items: OrderedDict[int, tuple[int, method.FittedFunction]] = OrderedDict()
         self._lock = threading.Lock()
         self._building: dict[tuple[int, int], threading.Lock] = {}
         self.hits = 0
         self.misses = 0
 
+    def __len__(self) -> int:
+        return len(self._items)
+
     def _lookup(self, key: tuple[int, int]) -> method.FittedFunction | None:
-        fn = self._items.get(key)
-        if fn is not None:
-            self._items.move_to_end(key)
+        entry = self._items.get(key[0])
+        if entry is not None and entry[0] == key[1]:
+            self._items.move_to_end(key[0])
             self.hits += 1
-        return fn
+            return entry[1]
+        return None
 
     def get(
         self, key: tuple[int, int], build: Callable[[], method.FittedFunction]
@@ -98,7 +106,11 @@ class FunctionCache:
                     self._building.pop(key, None)
             with self._lock:
                 self.misses += 1
-                self._items[key] = fn
+                mapping_id, revision = key
+                current = self._items.get(mapping_id)
+                if current is None or current[0] <= revision:
+                    self._items[mapping_id] = (revision, fn)
+                    self._items.move_to_end(mapping_id)
                 while len(self._items) > self._size:
                     self._items.popitem(last=False)
         return fn
@@ -155,6 +167,9 @@ class CalibrationService:
             # also the reads of a stored answer: an unreachable database is a 503, not a 500
             raise Unavailable(f"the database is unavailable ({type(exc.orig).__name__}); retry "
                               "in a moment") from None
+        except WriterQueueTimeout:
+            raise Unavailable("the database is busy: too many writers are queued; retry in a "
+                              "moment") from None
         self.notifier.notify()
         return result
 
@@ -241,6 +256,21 @@ class CalibrationService:
                         domain=(mapping.range_lo, mapping.range_hi))
 
         return self.cache.get((mapping.id, mapping.revision), build)
+
+    def _warm(self, *, mapping_id: int | None = None, loop_id: int | None = None) -> None:
+        """Fit the mapping's function, if it is not cached, in a read transaction *before* a
+        write that needs it, so that a refit never runs while holding the write lock (on
+        SQLite that lock is the whole database's). Errors are left to the write itself."""
+        try:
+            with self.db.read() as session:
+                if loop_id is not None:
+                    mapping_id = repo.get_loop(session, loop_id=loop_id).mapping_id
+                if mapping_id is None:
+                    return
+                mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
+                self._fitted(session, mapping)
+        except (NotFound, OperationalError):
+            return
 
     def _saw(self, mapping: m.Mapping, readings: dict[str, float], source: str) -> None:
         self._latest[mapping.id] = sc.LatestReadings(mapping_id=mapping.id, readings=readings,
@@ -495,6 +525,8 @@ class CalibrationService:
 
     def start_attempt(self, mapping_id: int, readings: dict[str, float], *, actor: str,
                       idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
+        self._warm(mapping_id=mapping_id)
+
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
             mapping = repo.get_mapping(session, mapping_id=mapping_id)
             self._require_case(mapping, loop=False)
@@ -710,6 +742,8 @@ class CalibrationService:
 
     def start_loop(self, mapping_id: int, readings: dict[str, float], *, actor: str,
                    idem: IdempotencyKey | None = None) -> sc.LoopPublic:
+        self._warm(mapping_id=mapping_id)
+
         def work(session: Session, now: datetime) -> sc.LoopPublic:
             mapping = repo.get_mapping(session, mapping_id=mapping_id)
             self._require_case(mapping, loop=True)
@@ -736,6 +770,8 @@ class CalibrationService:
 
     def observe_loop(self, loop_id: int, readings: dict[str, float], *, actor: str,
                      idem: IdempotencyKey | None = None) -> sc.LoopPublic:
+        self._warm(loop_id=loop_id)
+
         def work(session: Session, now: datetime) -> sc.LoopPublic:
             row = repo.get_loop(session, loop_id=loop_id, for_update=True)
             mapping = repo.get_mapping(session, mapping_id=row.mapping_id, include_deleted=True)
