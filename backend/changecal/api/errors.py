@@ -9,6 +9,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Mount
 
 from changecal.errors import ChangeCalError, Unavailable
 
@@ -24,6 +25,34 @@ def _field(loc: tuple | list) -> str:
 
 def _body(detail: str, errors: list[dict[str, str]]) -> dict:
     return {"detail": detail, "errors": errors}
+
+
+# The methods an ``Allow`` header may list (RFC 9110 section 9; CONNECT and TRACE are never served).
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS")
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at this request's path. Starlette's 405 names only the
+    methods of the first route whose path matches (``PUT /mappings`` said ``Allow: POST``, not
+    ``GET, POST``); this asks every route, with a fresh scope per method so that the request's
+    own scope is left alone. Mounts (the browser app's static files) are left out: they match
+    any method at any path below them."""
+    allowed = []
+    for method in _METHODS:
+        probe = {"type": "http", "method": method, "path": request.scope["path"],
+                 "root_path": request.scope.get("root_path", ""), "headers": [],
+                 "query_string": b""}
+        for route in request.app.router.routes:
+            if isinstance(route, Mount):
+                continue
+            try:
+                match, _ = route.matches(dict(probe))
+            except Exception:  # a route that cannot judge a bare scope serves nothing here
+                continue
+            if match is Match.FULL:
+                allowed.append(method)
+                break
+    return allowed
 
 
 def install(app: FastAPI) -> None:
@@ -47,13 +76,29 @@ def install(app: FastAPI) -> None:
         return JSONResponse(_body(f"invalid request: {summary}", errors), status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         if exc.status_code == 400 and "parsing the body" in str(exc.detail):
             message = "the body is not valid JSON"
             return JSONResponse(_body(message, [{"field": "body", "message": message}]),
                                 status_code=422)
+        headers = dict(getattr(exc, "headers", None) or {})
+        methods: list[str] = []
+        if exc.status_code in (404, 405):
+            methods = allowed_methods(request)
+        # With the browser app mounted at "/", the mount matches an API path for any method and
+        # answers 404 (``GET /api/v1/attempts/1/check``): the path is ours, the method is not.
+        if exc.status_code == 405 or (exc.status_code == 404 and methods
+                                      and request.method not in methods):
+            # RFC 9110 15.5.6: a 405 lists the methods the resource supports, all of them.
+            methods = methods or [m.strip() for m in headers.get("Allow", "").split(",")
+                                  if m.strip()]
+            headers["Allow"] = ", ".join(methods)
+            message = (f"method {request.method} is not allowed on {request.url.path}; allowed: "
+                       f"{headers['Allow'] or 'none'}")
+            return JSONResponse(_body(message, [{"field": "method", "message": message}]),
+                                status_code=405, headers=headers)
         return JSONResponse(_body(str(exc.detail), []), status_code=exc.status_code,
-                            headers=getattr(exc, "headers", None))
+                            headers=headers or None)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
