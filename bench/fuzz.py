@@ -1,9 +1,11 @@
 """The long schemathesis run of ``make fuzz``: at least 5,000 generated requests against a
 fresh service (uvicorn in a subprocess on a random loopback port, a new SQLite database in a
 temporary directory), every check; prints requests made, server errors and failures by check.
-Exits 1 on any server error or failure. What is excluded, and why: ``tests/fuzz/harness.py``.
+Exits 1 on any server error, failure or traceback in the service's log; the first distinct
+tracebacks are printed, and ``--log PATH`` keeps the whole log. What is excluded, and why:
+``tests/fuzz/harness.py``.
 
-    .venv/bin/python bench/fuzz.py [--max-examples 60] [--seed N]
+    .venv/bin/python bench/fuzz.py [--max-examples 60] [--seed N] [--max-time S] [--log PATH]
 """
 
 from __future__ import annotations
@@ -33,6 +35,10 @@ def main() -> int:
     ap.add_argument("--max-examples", type=int, default=60)
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--max-time", type=float, default=900)
+    ap.add_argument("--log", type=Path, default=None,
+                    help="keep the service's log (stdout and stderr) at this path")
+    ap.add_argument("--show-tracebacks", type=int, default=5,
+                    help="print this many distinct tracebacks from the log (default 5)")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="changecal-fuzz-") as tmp:
@@ -63,10 +69,18 @@ def main() -> int:
             server.terminate()
             server.wait(timeout=10)
         log.seek(0)
-        tracebacks = log.read().count("Traceback")
+        text = log.read()
         log.close()
+    if args.log is not None:
+        args.log.write_text(text)
+    found = harness.tracebacks(text)
+    distinct = harness.distinct_tracebacks(found)
+    tracebacks = len(found)
     print(report.summary())
-    print(f"tracebacks in the service log: {tracebacks}")
+    print(f"tracebacks in the service log: {tracebacks} ({len(distinct)} distinct)"
+          + (f"; the log: {args.log}" if args.log is not None else ""))
+    for (excerpt, count) in distinct[:args.show_tracebacks]:
+        print(f"--- {count}x ---\n{excerpt}")
     ok = (report.requests >= MIN_REQUESTS and report.server_errors == 0 and not report.failures
           and not report.errors and tracebacks == 0)
     if report.requests < MIN_REQUESTS:
