@@ -100,6 +100,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            allow_methods=["*"], allow_headers=["*"])
     for module in (mappings, attempts, loops, tuples, history, system):
         app.include_router(module.router, prefix=API_PREFIX)
+    app.include_router(mappings.drift_router, prefix=API_PREFIX)
 
     if not settings.tokens_required:
         _tokens_optional_in_schema(app)

@@ -73,6 +73,15 @@ class Mapping(Base):
     check_by: Mapped[str] = mapped_column(String(20))
     confirm_positions: Mapped[bool] = mapped_column(Boolean)
     max_loop_steps: Mapped[int] = mapped_column(Integer)
+    # Drift: the policy and its parameters (configuration), the monitor's state (not).
+    drift_policy: Mapped[str] = mapped_column(String(20), default="auto")
+    drift_window: Mapped[int] = mapped_column(Integer, default=50)
+    drift_window_age_s: Mapped[float] = mapped_column(default=0.0)
+    drift_half_life: Mapped[float] = mapped_column(default=30.0)
+    drift_monitor: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    # Bumped when tuples are retired, restored or re-weighted (not when one is added): the
+    # key of the in-process cache of tuple arrays, which then only reads the new tuples.
+    tuples_epoch: Mapped[int] = mapped_column(Integer, default=0)
     # The current reference (its history is in ``references``).
     p_ref: Mapped[float | None]
     s_ref: Mapped[float | None]
@@ -147,6 +156,38 @@ class TupleStatusChange(Base):
     at: Mapped[datetime] = mapped_column(default=utcnow)
     active: Mapped[bool] = mapped_column(Boolean)
     reason: Mapped[str] = mapped_column(Text, default="")
+    actor: Mapped[str] = mapped_column(String(200))
+
+
+class DriftEpisode(Base):
+    """A detected drift of a mapping: when, how large, what was done, how it ended."""
+
+    __tablename__ = "drift_episodes"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mapping_id: Mapped[int] = mapped_column(ForeignKey("mappings.id"), index=True)
+    status: Mapped[str] = mapped_column(String(20), default="open")
+    source: Mapped[str] = mapped_column(String(20))
+    kind: Mapped[str] = mapped_column(String(20))
+    policy: Mapped[str] = mapped_column(String(20))
+    detected_at: Mapped[datetime] = mapped_column(default=utcnow)
+    since_tuple_id: Mapped[int | None] = mapped_column(Integer)
+    since_at: Mapped[datetime | None]
+    direction: Mapped[int] = mapped_column(Integer, default=0)
+    statistic: Mapped[float] = mapped_column(default=0.0)
+    residuals: Mapped[int] = mapped_column(Integer, default=0)
+    offset_s: Mapped[float] = mapped_column(default=0.0)
+    offset_x: Mapped[float] = mapped_column(default=0.0)
+    alarms: Mapped[int] = mapped_column(Integer, default=1)
+    actions: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    # While open and set: tuples with an id below ``old_before`` weigh ``old_weight``.
+    old_before: Mapped[int | None] = mapped_column(Integer)
+    old_weight: Mapped[float] = mapped_column(default=1.0)
+    escalated_at: Mapped[datetime | None]
+    reference_before_id: Mapped[int | None] = mapped_column(Integer)
+    reference_after_id: Mapped[int | None] = mapped_column(Integer)
+    resolved_at: Mapped[datetime | None]
+    resolution: Mapped[str | None] = mapped_column(Text)
     actor: Mapped[str] = mapped_column(String(200))
 
 

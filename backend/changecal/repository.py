@@ -6,11 +6,13 @@ from collections.abc import Sequence
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import delete, func, select, update
+import numpy as np
+from sqlalchemy import case, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from changecal import models as m
 from changecal.errors import NotFound
+from changecal.method import SOURCE_WEIGHTS
 
 
 def get_mapping(
@@ -63,10 +65,109 @@ def active_tuple_arrays(
     return [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
 
 
+def _weight_case() -> Any:
+    """The fit weight of a tuple's source, computed by the database (``SOURCE_WEIGHTS``)."""
+    return case(*[(m.CalibrationTuple.source == str(src), w) for src, w in SOURCE_WEIGHTS.items()
+                  if w != 1.0], else_=1.0)
+
+
+def active_tuple_columns(
+    session: Session, *, mapping_id: int, after_id: int = 0,
+    created_since: datetime | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """ids, x, s and source weights (each shape (n,), ordered by id) of the mapping's active
+    tuples with an id above ``after_id`` (and created at or after ``created_since``)."""
+    stmt = select(m.CalibrationTuple.id, m.CalibrationTuple.x, m.CalibrationTuple.s,
+                  _weight_case()).where(
+        m.CalibrationTuple.mapping_id == mapping_id, m.CalibrationTuple.active.is_(True),
+        m.CalibrationTuple.id > after_id).order_by(m.CalibrationTuple.id)
+    if created_since is not None:
+        stmt = stmt.where(m.CalibrationTuple.created_at >= created_since)
+    rows = session.execute(stmt).all()
+    if not rows:
+        empty = np.zeros(0)
+        return np.zeros(0, dtype=np.int64), empty, empty.copy(), empty.copy()
+    arr = np.array(rows, dtype=float)
+    return arr[:, 0].astype(np.int64), arr[:, 1].copy(), arr[:, 2].copy(), arr[:, 3].copy()
+
+
+def bump_tuples_epoch(session: Session, *, mapping: m.Mapping) -> None:
+    """Tuples were retired, restored or re-weighted: cached tuple arrays must be read afresh."""
+    session.execute(update(m.Mapping).where(m.Mapping.id == mapping.id)
+                    .values(tuples_epoch=m.Mapping.tuples_epoch + 1))
+    session.refresh(mapping, ["tuples_epoch"])
+
+
+def open_drift_episode(session: Session, *, mapping_id: int) -> m.DriftEpisode | None:
+    return session.scalars(
+        select(m.DriftEpisode).where(m.DriftEpisode.mapping_id == mapping_id,
+                                     m.DriftEpisode.status == "open")
+        .order_by(m.DriftEpisode.id.desc()).limit(1)
+    ).first()
+
+
+def open_drift_episodes(session: Session, *, mapping_ids: Sequence[int]) -> dict[int, m.DriftEpisode]:
+    rows = session.scalars(
+        select(m.DriftEpisode).where(m.DriftEpisode.mapping_id.in_(mapping_ids),
+                                     m.DriftEpisode.status == "open")
+        .order_by(m.DriftEpisode.id)
+    ).all()
+    return {r.mapping_id: r for r in rows}
+
+
+def get_drift_episode(session: Session, *, episode_id: int) -> m.DriftEpisode:
+    row = session.get(m.DriftEpisode, episode_id)
+    if row is None:
+        raise NotFound(f"drift episode {episode_id} does not exist", field="episode_id")
+    return row
+
+
+def list_drift_episodes(session: Session, *, mapping_id: int, limit: int = 100
+                        ) -> Sequence[m.DriftEpisode]:
+    return session.scalars(
+        select(m.DriftEpisode).where(m.DriftEpisode.mapping_id == mapping_id)
+        .order_by(m.DriftEpisode.id.desc()).limit(limit)
+    ).all()
+
+
+def drift_weighting_at(session: Session, *, mapping_id: int, at: datetime
+                       ) -> tuple[int | None, float]:
+    """(old_before, old_weight) of the episode whose down-weighting was in force at ``at``."""
+    row = session.scalars(
+        select(m.DriftEpisode).where(
+            m.DriftEpisode.mapping_id == mapping_id, m.DriftEpisode.escalated_at.is_not(None),
+            m.DriftEpisode.escalated_at <= at,
+            (m.DriftEpisode.resolved_at.is_(None)) | (m.DriftEpisode.resolved_at > at))
+        .order_by(m.DriftEpisode.id.desc()).limit(1)
+    ).first()
+    return (row.old_before, row.old_weight) if row is not None else (None, 1.0)
+
+
+def active_tuples_before(session: Session, *, mapping_id: int, before_id: int
+                         ) -> Sequence[m.CalibrationTuple]:
+    return session.scalars(
+        select(m.CalibrationTuple).where(
+            m.CalibrationTuple.mapping_id == mapping_id, m.CalibrationTuple.active.is_(True),
+            m.CalibrationTuple.id < before_id).order_by(m.CalibrationTuple.id)
+    ).all()
+
+
+def active_tuples_since(session: Session, *, mapping_id: int, since_id: int,
+                        reference_id: int | None) -> Sequence[m.CalibrationTuple]:
+    """Active tuples with ``id >= since_id`` learned under the reference ``reference_id``."""
+    return session.scalars(
+        select(m.CalibrationTuple).where(
+            m.CalibrationTuple.mapping_id == mapping_id, m.CalibrationTuple.active.is_(True),
+            m.CalibrationTuple.id >= since_id,
+            m.CalibrationTuple.reference_id == reference_id if reference_id is not None
+            else m.CalibrationTuple.reference_id.is_(None)).order_by(m.CalibrationTuple.id)
+    ).all()
+
+
 def tuple_arrays_at(
     session: Session, *, mapping_id: int, at: datetime
-) -> tuple[list[float], list[float], list[str]]:
-    """x, s and source of the tuples that were active at ``at``: created by then, and not
+) -> tuple[list[float], list[float], list[str], list[int]]:
+    """x, s, source and id of the tuples that were active at ``at``: created by then, and not
     discarded at that time."""
     rows = session.execute(
         select(m.CalibrationTuple.id, m.CalibrationTuple.x, m.CalibrationTuple.s,
@@ -85,7 +186,7 @@ def tuple_arrays_at(
         if tuple_id in active:
             active[tuple_id] = is_active
     kept = [r for r in rows if active[r[0]]]
-    return [r[1] for r in kept], [r[2] for r in kept], [r[3] for r in kept]
+    return [r[1] for r in kept], [r[2] for r in kept], [r[3] for r in kept], [r[0] for r in kept]
 
 
 def config_at(session: Session, *, mapping_id: int, at: datetime) -> dict[str, Any] | None:

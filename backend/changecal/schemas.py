@@ -128,6 +128,23 @@ LoopSteps = Annotated[int, Field(ge=1, le=100, description="Most corrective move
                                  "make before it gives up."), BeforeValidator(_json_integer)]
 
 
+DriftPolicyName = Annotated[
+    Literal["none", "window", "forgetting", "auto"],
+    Field(description="What happens when the sensor drifts: `none` (the paper: every tuple counts "
+          "alike, drift is only reported), `window` (only the newest `drift_window` tuples, "
+          "and with `drift_window_age_s` > 0 only those younger than that), `forgetting` "
+          "(a tuple's weight halves every `drift_half_life` newer tuples), `auto` (on detected "
+          "drift: re-reference for an offset, then newer tuples outweigh older ones until they "
+          "agree)."),
+]
+DriftWindow = Annotated[int, Field(ge=2, le=10_000_000, description="Tuples the `window` policy "
+                                   "keeps (the newest)."), BeforeValidator(_json_integer)]
+DriftWindowAge = Annotated[Number, Field(ge=0, le=1e9, description="Seconds: the `window` policy "
+                                         "also drops tuples older than this; 0 = no age limit.")]
+DriftHalfLife = Annotated[Number, Field(gt=0, le=1e9, description="Tuples: under `forgetting` a "
+                                        "tuple weighs half as much per this many newer ones.")]
+
+
 class Strict_(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -148,6 +165,10 @@ class MappingBase(Strict_):
     check_by: CheckBy = CheckBy.sensor
     confirm_positions: Bool = False
     max_loop_steps: LoopSteps = 20
+    drift_policy: DriftPolicyName = "auto"
+    drift_window: DriftWindow = 50
+    drift_window_age_s: DriftWindowAge = 0.0
+    drift_half_life: DriftHalfLife = 30.0
 
     @field_validator("initial_slope")
     @classmethod
@@ -182,6 +203,10 @@ class MappingUpdate(Strict_):
     check_by: CheckBy = None  # type: ignore[assignment]
     confirm_positions: Bool = None  # type: ignore[assignment]
     max_loop_steps: LoopSteps = None  # type: ignore[assignment]
+    drift_policy: DriftPolicyName = None  # type: ignore[assignment]
+    drift_window: DriftWindow = None  # type: ignore[assignment]
+    drift_window_age_s: DriftWindowAge = None  # type: ignore[assignment]
+    drift_half_life: DriftHalfLife = None  # type: ignore[assignment]
 
     @field_validator("initial_slope")
     @classmethod
@@ -209,6 +234,62 @@ class ReferencePublic(BaseModel):
     recorded_at: datetime
 
 
+class DriftAction(BaseModel):
+    at: datetime
+    action: str = Field(description="re_referenced, down_weighted, retired, reported, dismissed")
+    message: str
+
+
+class DriftEpisodePublic(BaseModel):
+    """A detected drift: when, how large (signal and task units), what was done, how it ended."""
+
+    id: int
+    mapping_id: int
+    status: Literal["open", "resolved", "dismissed"]
+    source: Literal["residuals", "reference_check"] = Field(
+        description="What detected it: a consistent run of residuals of learned tuples, or a "
+                    "reference check.")
+    kind: Literal["offset", "shape"] = Field(
+        description="offset: the signal moved by a constant (re-referencing fixes it); shape: "
+                    "re-referencing did not explain it, the curve itself changed.")
+    policy: str
+    detected_at: datetime
+    since_tuple_id: int | None = Field(description="The first tuple learned after the drift "
+                                       "began (the CUSUM's change point).")
+    since_at: datetime | None
+    direction: int = Field(description="+1: true positions lie above the estimates, -1 below.")
+    statistic: float = Field(description="The CUSUM sum that crossed the threshold, in σ.")
+    residuals: int = Field(description="Learned tuples in the run that raised the alarm.")
+    offset_s: float = Field(description="Median signal residual of the run (signal units).")
+    offset_x: float = Field(description="Median position residual of the run (task units).")
+    unit: str
+    alarms: int
+    actions: list[DriftAction]
+    message: str
+    reference_before_id: int | None
+    reference_after_id: int | None
+    resolved_at: datetime | None
+    resolution: str | None
+
+
+class ReferenceCheckIn(Strict_):
+    """Readings taken with the part at the reference (x = 0): does the sensor still read s_ref?"""
+
+    readings: Readings
+
+
+class ReferenceCheckPublic(BaseModel):
+    mapping_id: int
+    s_raw: float
+    s_ref: float
+    offset: float = Field(description="s_raw - s_ref: 0 when nothing drifted.")
+    offset_x: float = Field(description="Where the current function would place the part "
+                            "for this offset, in task units (0 when nothing drifted).")
+    within_noise_band: bool
+    re_referenced: bool
+    episode: DriftEpisodePublic | None
+
+
 class MappingPublic(BaseModel):
     id: int
     name: str
@@ -228,6 +309,14 @@ class MappingPublic(BaseModel):
     check_by: CheckBy
     confirm_positions: bool
     max_loop_steps: int
+    drift_policy: str
+    drift_window: int
+    drift_window_age_s: float
+    drift_half_life: float
+    drift: DriftEpisodePublic | None = Field(
+        description="The open drift episode, if the sensor drifted and it is not resolved yet.")
+    drift_statistic: float = Field(description="The drift monitor's current sum, in σ (it "
+                                   "alarms above 6).")
     reference: ReferencePublic | None
     revision: int
     active_tuples: int

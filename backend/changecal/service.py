@@ -33,6 +33,7 @@ from changecal.config import Settings
 from changecal.db import Database, WriterQueueTimeout
 from changecal.errors import Conflict, Invalid, NotFound, Unavailable
 from changecal.events import Notifier
+from changecal.method import drift as md
 from changecal.method.stats import success_rates
 from changecal.models import utcnow
 
@@ -69,16 +70,16 @@ class FunctionCache:
 
     def __init__(self, size: int) -> None:
         self._size = size
-        self._items: OrderedDict[int, tuple[int, method.FittedFunction]] = OrderedDict()
+        self._items: OrderedDict[int, tuple[Any, method.FittedFunction]] = OrderedDict()
         self._lock = threading.Lock()
-        self._building: dict[tuple[int, int], threading.Lock] = {}
+        self._building: dict[tuple[int, Any], threading.Lock] = {}
         self.hits = 0
         self.misses = 0
 
     def __len__(self) -> int:
         return len(self._items)
 
-    def _lookup(self, key: tuple[int, int]) -> method.FittedFunction | None:
+    def _lookup(self, key: tuple[int, Any]) -> method.FittedFunction | None:
         entry = self._items.get(key[0])
         if entry is not None and entry[0] == key[1]:
             self._items.move_to_end(key[0])
@@ -87,8 +88,9 @@ class FunctionCache:
         return None
 
     def get(
-        self, key: tuple[int, int], build: Callable[[], method.FittedFunction]
+        self, key: tuple[int, Any], build: Callable[[], method.FittedFunction]
     ) -> method.FittedFunction:
+        """``key`` is (mapping id, version): a revision, or any ordered value."""
         with self._lock:
             fn = self._lookup(key)
             if fn is not None:
@@ -128,12 +130,80 @@ def _finite(value: float, field: str) -> float:
     return float(value)
 
 
-def _fit(xs: list[float], ss: list[float], sources: list[str], *, kind: str,
-         initial_slope: float, domain: tuple[float, float]) -> method.FittedFunction:
-    """f_est of stored tuples, each weighted by its source (``method.SOURCE_WEIGHTS``)."""
-    weights = np.array([method.source_weight(src) for src in sources], dtype=float)
-    return method.fit(np.asarray(xs, float), np.asarray(ss, float), kind=kind,  # type: ignore[arg-type]
-                      initial_slope=initial_slope, weights=weights, domain=domain)
+def _fit(xs: list[float] | np.ndarray, ss: list[float] | np.ndarray, weights: np.ndarray, *,
+         kind: str, initial_slope: float, domain: tuple[float, float]) -> method.FittedFunction:
+    """f_est of stored tuples with their weights (source × drift policy); weight 0 drops one."""
+    x, s, w = np.asarray(xs, float), np.asarray(ss, float), np.asarray(weights, float)
+    keep = w > 0
+    if not keep.all():
+        x, s, w = x[keep], s[keep], w[keep]
+    return method.fit(x, s, kind=kind, initial_slope=initial_slope,  # type: ignore[arg-type]
+                      weights=w, domain=domain)
+
+
+def _policy_multipliers(ids: np.ndarray, cfg: dict[str, Any] | m.Mapping, *,
+                        old_before: int | None, old_weight: float) -> np.ndarray:
+    get = cfg.get if isinstance(cfg, dict) else lambda k, d=None: getattr(cfg, k, d)
+    return md.policy_weights(ids, policy=get("drift_policy", "none") or "none",
+                             window=get("drift_window", None), half_life=get("drift_half_life", None),
+                             old_before=old_before, old_weight=old_weight)
+
+
+@dataclass
+class _TupleColumns:
+    epoch: int
+    ids: np.ndarray
+    x: np.ndarray
+    s: np.ndarray
+    w: np.ndarray
+
+
+class TupleColumnsCache:
+    """The active tuples of each mapping as arrays, read incrementally.
+
+    Adding a tuple does not change the mapping's ``tuples_epoch``: the next read fetches only
+    the tuples with a higher id, and checks the count, so a tuple committed late by another
+    process (a lower id seen after a higher one) forces a full read. Retiring, restoring or
+    re-weighting bumps the epoch: a full read. At 10⁶ tuples a full read takes seconds, an
+    incremental one milliseconds.
+    """
+
+    def __init__(self, size: int) -> None:
+        self._size = size
+        self._items: OrderedDict[int, _TupleColumns] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, session: Session, mapping: m.Mapping) -> _TupleColumns:
+        with self._lock:
+            cached = self._items.get(mapping.id)
+        if cached is not None and cached.epoch == mapping.tuples_epoch:
+            last = int(cached.ids[-1]) if cached.ids.size else 0
+            ids, x, s, w = repo.active_tuple_columns(session, mapping_id=mapping.id, after_id=last)
+            total = repo.count_active_tuples(session, mapping_ids=[mapping.id]).get(mapping.id, 0)
+            if cached.ids.size + ids.size == total:
+                fresh = _TupleColumns(cached.epoch, np.concatenate([cached.ids, ids]),
+                                      np.concatenate([cached.x, x]), np.concatenate([cached.s, s]),
+                                      np.concatenate([cached.w, w]))
+                self._store(mapping.id, fresh)
+                return fresh
+        ids, x, s, w = repo.active_tuple_columns(session, mapping_id=mapping.id)
+        fresh = _TupleColumns(mapping.tuples_epoch, ids, x, s, w)
+        self._store(mapping.id, fresh)
+        return fresh
+
+    def _store(self, mapping_id: int, columns: _TupleColumns) -> None:
+        with self._lock:
+            current = self._items.get(mapping_id)
+            if current is None or current.epoch <= columns.epoch:
+                self._items[mapping_id] = columns
+                self._items.move_to_end(mapping_id)
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
+
+
+DRIFT_QUIET_TO_RESOLVE = 10   # learned tuples without an alarm that resolve an episode
+DRIFT_OLD_WEIGHT = 0.1        # weight of pre-drift tuples while a shape drift is open
+DRIFT_RETIRE_Z = 3.0          # pre-drift tuples further off than this (in σ) are retired
 
 
 def _fmt(value: float, unit: str) -> str:
@@ -146,6 +216,7 @@ class CalibrationService:
         self.settings = settings
         self.notifier = notifier
         self.cache = FunctionCache(settings.fit_cache_size)
+        self.columns = TupleColumnsCache(settings.fit_cache_size)
         self._last_purge = datetime.min.replace(tzinfo=UTC)
         # the newest raw readings a controller sent per mapping (for "record the reference")
         self._latest: dict[int, sc.LatestReadings] = {}
@@ -249,15 +320,35 @@ class CalibrationService:
                        subject=subject, subject_id=subject_id, data=data)
 
     def _fitted(self, session: Session, mapping: m.Mapping) -> method.FittedFunction:
+        """f_est as the mapping stands: its active tuples, weighted by source and drift policy
+        (and by an open drift episode's down-weighting of the tuples before it)."""
+        aged = mapping.drift_policy == "window" and mapping.drift_window_age_s > 0
+        bucket = 0
+        if aged:   # the window moves with time: refit every 1/50 of it (at most once a second)
+            step = max(1.0, mapping.drift_window_age_s / 50)
+            bucket = int(utcnow().timestamp() // step)
+
         def build() -> method.FittedFunction:
-            xs, ss, sources = repo.active_tuple_arrays(session, mapping_id=mapping.id)
-            return _fit(xs, ss, sources, kind=mapping.estimator,
+            if aged:
+                since = utcnow() - timedelta(seconds=mapping.drift_window_age_s)
+                ids, x, s, w = repo.active_tuple_columns(session, mapping_id=mapping.id,
+                                                         created_since=since)
+            else:
+                cols = self.columns.get(session, mapping)
+                ids, x, s, w = cols.ids, cols.x, cols.s, cols.w
+            episode = repo.open_drift_episode(session, mapping_id=mapping.id)
+            old_before, old_weight = ((episode.old_before, episode.old_weight)
+                                      if episode is not None else (None, 1.0))
+            weights = w * _policy_multipliers(ids, mapping, old_before=old_before,
+                                              old_weight=old_weight)
+            return _fit(x, s, weights, kind=mapping.estimator,
                         initial_slope=mapping.initial_slope,
                         domain=(mapping.range_lo, mapping.range_hi))
 
-        return self.cache.get((mapping.id, mapping.revision), build)
+        return self.cache.get((mapping.id, (mapping.revision, bucket)), build)
 
-    def _warm(self, *, mapping_id: int | None = None, loop_id: int | None = None) -> None:
+    def _warm(self, *, mapping_id: int | None = None, loop_id: int | None = None,
+              attempt_id: int | None = None) -> None:
         """Fit the mapping's function, if it is not cached, in a read transaction *before* a
         write that needs it, so that a refit never runs while holding the write lock (on
         SQLite that lock is the whole database's). Errors are left to the write itself."""
@@ -265,6 +356,8 @@ class CalibrationService:
             with self.db.read() as session:
                 if loop_id is not None:
                     mapping_id = repo.get_loop(session, loop_id=loop_id).mapping_id
+                if attempt_id is not None:
+                    mapping_id = repo.get_attempt(session, attempt_id=attempt_id).mapping_id
                 if mapping_id is None:
                     return
                 mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
@@ -319,7 +412,19 @@ class CalibrationService:
 
     def _add_tuple(self, session: Session, *, mapping: m.Mapping, x: float, s: float,
                    source: str, at: datetime, actor: str, attempt_id: int | None = None,
-                   loop_id: int | None = None, note: str = "") -> m.CalibrationTuple:
+                   loop_id: int | None = None, note: str = "",
+                   measured_with: m.Reference | None = None) -> m.CalibrationTuple:
+        """Store one tuple, relative to the mapping's current reference.
+
+        ``measured_with`` is the reference the signal ``s`` was taken against (an attempt's or
+        a loop's, recorded when it started); if the mapping was re-referenced at the same
+        position since, ``s`` is converted to the current reference."""
+        if (measured_with is not None and mapping.s_ref is not None
+                and measured_with.id != mapping.reference_id
+                and measured_with.position == mapping.p_ref):
+            s = s + measured_with.s_ref - mapping.s_ref
+            note = (note + " " if note else "") + (
+                f"s converted from reference #{measured_with.id} to #{mapping.reference_id}")
         row = m.CalibrationTuple(
             mapping_id=mapping.id, x=_finite(x, "x"), s=_finite(s, "s"), source=source,
             attempt_id=attempt_id, loop_id=loop_id, reference_id=mapping.reference_id,
@@ -328,14 +433,312 @@ class CalibrationService:
         session.add(row)
         return row
 
+    # ------------------------------------------------------------------ drift
+
+    def _watch_drift(self, session: Session, *, mapping: m.Mapping,
+                     fn_before: method.FittedFunction, tuple_row: m.CalibrationTuple,
+                     informative: bool, at: datetime, actor: str) -> None:
+        """Feed the drift monitor one learned tuple's residual against the function it was
+        learned with; on an alarm open (or escalate) a drift episode and act per the policy;
+        after enough quiet tuples resolve the open episode. Runs in the learning transaction,
+        after the revision bump (which locks the mapping's row on PostgreSQL)."""
+        session.refresh(mapping, ["drift_monitor"])
+        r = md.residual(fn_before, tuple_row.x, tuple_row.s, noise_band=mapping.noise_band,
+                        lo=mapping.range_lo, hi=mapping.range_hi, informative=informative)
+        monitor, alarm = md.monitor_step(md.Monitor.from_dict(mapping.drift_monitor), r,
+                                         tuple_row.id)
+        mapping.drift_monitor = monitor.to_dict()
+        episode = repo.open_drift_episode(session, mapping_id=mapping.id)
+        if alarm is not None:
+            if episode is None:
+                self._open_episode(session, mapping=mapping, alarm=alarm, fn=fn_before, at=at,
+                                   actor=actor)
+            else:
+                self._escalate_episode(session, mapping=mapping, episode=episode, alarm=alarm,
+                                       fn=fn_before, at=at, actor=actor)
+        elif (episode is not None and episode.source == "residuals"
+              and monitor.quiet >= DRIFT_QUIET_TO_RESOLVE):
+            self._resolve_episode(session, mapping=mapping, episode=episode, at=at, actor=actor)
+
+    def _since_at(self, session: Session, since_tuple_id: int | None) -> datetime | None:
+        if since_tuple_id is None:
+            return None
+        row = session.get(m.CalibrationTuple, since_tuple_id)
+        return row.created_at if row is not None else None
+
+    def _open_episode(self, session: Session, *, mapping: m.Mapping, alarm: md.DriftAlarm,
+                      fn: method.FittedFunction, at: datetime, actor: str,
+                      source: str = "residuals",
+                      readings: dict[str, float] | None = None) -> m.DriftEpisode:
+        offset_x = alarm.offset_x or md.size_in_task_units(fn, alarm.offset_s,
+                                                           lo=mapping.range_lo, hi=mapping.range_hi)
+        ep = m.DriftEpisode(
+            mapping_id=mapping.id, status="open", source=source, kind="offset",
+            policy=mapping.drift_policy, detected_at=at, since_tuple_id=alarm.since,
+            since_at=self._since_at(session, alarm.since), direction=alarm.direction,
+            statistic=alarm.statistic, residuals=alarm.count, offset_s=alarm.offset_s,
+            offset_x=offset_x, alarms=1, actions=[], reference_before_id=mapping.reference_id,
+            actor=actor,
+        )
+        session.add(ep)
+        session.flush()
+        if mapping.drift_policy == "auto":
+            self._re_reference(session, mapping=mapping, episode=ep, offset_s=alarm.offset_s,
+                               since_id=alarm.since, at=at, actor=actor, readings=readings)
+        else:
+            what = {"none": "nothing changed (policy none, the paper's method): review the "
+                            "tuples, record the reference again, or choose a drift policy",
+                    "window": f"nothing changed: the window policy keeps only the newest "
+                              f"{mapping.drift_window} tuples, so older ones drop out",
+                    "forgetting": f"nothing changed: the forgetting policy halves a tuple's "
+                                  f"weight every {mapping.drift_half_life:g} newer tuples"}
+            self._episode_action(ep, at, "reported", what.get(mapping.drift_policy, "reported"))
+            repo.bump_revision(session, mapping=mapping, at=at)
+        self._event(session, at=at, actor=actor, kind="drift.detected", mapping_id=mapping.id,
+                    subject="drift", subject_id=ep.id, source=source,
+                    offset_s=ep.offset_s, offset_x=ep.offset_x, unit=mapping.unit,
+                    statistic=ep.statistic, residuals=ep.residuals, since_tuple_id=ep.since_tuple_id,
+                    policy=ep.policy, action=ep.actions[-1]["action"],
+                    message=ep.actions[-1]["message"])
+        return ep
+
+    @staticmethod
+    def _episode_action(ep: m.DriftEpisode, at: datetime, action: str, message: str) -> None:
+        ep.actions = [*ep.actions, {"at": at.isoformat(), "action": action, "message": message}]
+
+    def _re_reference(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
+                      offset_s: float, since_id: int | None, at: datetime, actor: str,
+                      readings: dict[str, float] | None = None) -> None:
+        """A pure offset of the signal: move s_ref by it (a new reference, same position), and
+        re-learn the tuples learned under the old reference since the drift began with the
+        offset taken out (the originals are retired with the reason, not deleted)."""
+        old = repo.get_reference(session, reference_id=mapping.reference_id) if mapping.reference_id else None
+        if old is None or mapping.s_ref is None:
+            self._episode_action(episode, at, "reported", "no reference to move: record one")
+            return
+        new = m.Reference(mapping_id=mapping.id, position=old.position,
+                          readings=readings if readings is not None else {},
+                          s_ref=_finite(old.s_ref + offset_s, "s_ref"),
+                          note=f"drift episode {episode.id}: s_ref {old.s_ref:.4g} "
+                               f"{offset_s:+.4g}" + ("" if readings else " (derived from the "
+                                                     "residuals, no readings)"),
+                          actor=actor, recorded_at=at)
+        session.add(new)
+        session.flush()
+        mapping.reference_id, mapping.s_ref = new.id, new.s_ref
+        moved = []
+        if since_id is not None:
+            for row in repo.active_tuples_since(session, mapping_id=mapping.id, since_id=since_id,
+                                                reference_id=old.id):
+                row.active = False
+                row.discard_reason = (f"learned under reference #{old.id} after the drift of "
+                                      f"episode {episode.id}; re-learned with s {-offset_s:+.4g}")
+                session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False,
+                                                reason=row.discard_reason, actor=actor))
+                copy = self._add_tuple(session, mapping=mapping, x=row.x, s=row.s - offset_s,
+                                       source=row.source, at=at, actor=actor,
+                                       attempt_id=row.attempt_id, loop_id=row.loop_id,
+                                       note=f"re-referenced copy of #{row.id} (drift episode "
+                                            f"{episode.id})")
+                moved.append(copy)
+        episode.reference_after_id = new.id
+        session.flush()
+        repo.bump_tuples_epoch(session, mapping=mapping)
+        repo.bump_revision(session, mapping=mapping, at=at)
+        self._episode_action(
+            episode, at, "re_referenced",
+            f"re-referenced: s_ref {old.s_ref:.4g} → {new.s_ref:.4g} ({offset_s:+.4g}); "
+            f"{len(moved)} tuple(s) learned since the drift re-learned with s {-offset_s:+.4g}")
+        self._event(session, at=at, actor=actor, kind="reference.recorded",
+                    mapping_id=mapping.id, subject="reference", subject_id=new.id,
+                    position=new.position, s_ref=new.s_ref, drift_episode_id=episode.id)
+
+    def _escalate_episode(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
+                          alarm: md.DriftAlarm, fn: method.FittedFunction, at: datetime,
+                          actor: str) -> None:
+        """Another alarm while an episode is open: the change goes on (a warm-up) or the
+        curve itself changed. Under ``auto``: re-reference by the new offset and let the
+        tuples learned since the drift began outweigh the older ones until they agree."""
+        episode.alarms += 1
+        episode.statistic = max(episode.statistic, alarm.statistic)
+        episode.offset_s += alarm.offset_s
+        episode.offset_x += alarm.offset_x
+        if mapping.drift_policy == "auto":
+            self._re_reference(session, mapping=mapping, episode=episode, offset_s=alarm.offset_s,
+                               since_id=alarm.since, at=at, actor=actor)
+            if episode.old_before is None and episode.since_tuple_id is not None:
+                episode.kind = "shape"
+                episode.old_before = episode.since_tuple_id
+                episode.old_weight = DRIFT_OLD_WEIGHT
+                episode.escalated_at = at
+                self._episode_action(
+                    episode, at, "down_weighted",
+                    f"the offset did not explain it: tuples learned before the drift weigh "
+                    f"{DRIFT_OLD_WEIGHT:g} until newer ones agree with them")
+                repo.bump_revision(session, mapping=mapping, at=at)
+        else:
+            self._episode_action(episode, at, "reported",
+                                 f"still drifting ({alarm.offset_s:+.4g} more)")
+            repo.bump_revision(session, mapping=mapping, at=at)
+        self._event(session, at=at, actor=actor, kind="drift.escalated", mapping_id=mapping.id,
+                    subject="drift", subject_id=episode.id, offset_s=alarm.offset_s,
+                    offset_x=alarm.offset_x, unit=mapping.unit, statistic=alarm.statistic,
+                    alarms=episode.alarms, kind_now=episode.kind,
+                    message=episode.actions[-1]["message"])
+
+    def _resolve_episode(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
+                         at: datetime, actor: str) -> None:
+        """The monitor stayed quiet: the contradiction is gone. Tuples from before the drift
+        that still contradict the function are retired (with the reason), the rest count
+        fully again."""
+        retired = 0
+        if episode.old_before is not None:
+            fn = self._fitted(session, mapping)
+            for row in repo.active_tuples_before(session, mapping_id=mapping.id,
+                                                 before_id=episode.old_before):
+                r = md.residual(fn, row.x, row.s, noise_band=mapping.noise_band,
+                                lo=mapping.range_lo, hi=mapping.range_hi)
+                if abs(r.z) > DRIFT_RETIRE_Z:
+                    row.active = False
+                    row.discard_reason = (f"contradicted by the tuples learned after drift "
+                                          f"episode {episode.id} ({r.x_residual:+.3g} "
+                                          f"{mapping.unit})")
+                    session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False,
+                                                    reason=row.discard_reason, actor=actor))
+                    retired += 1
+            repo.bump_tuples_epoch(session, mapping=mapping)
+        episode.status = "resolved"
+        episode.resolved_at = at
+        episode.resolution = (f"{DRIFT_QUIET_TO_RESOLVE} learned tuples in a row agreed with the "
+                              "function" + (f"; {retired} older tuple(s) that still contradicted "
+                                            "it were retired" if episode.old_before else ""))
+        self._episode_action(episode, at, "resolved", episode.resolution)
+        repo.bump_revision(session, mapping=mapping, at=at)
+        self._event(session, at=at, actor=actor, kind="drift.resolved", mapping_id=mapping.id,
+                    subject="drift", subject_id=episode.id, retired=retired,
+                    message=episode.resolution)
+
+    def _episode_public(self, ep: m.DriftEpisode, unit: str) -> sc.DriftEpisodePublic:
+        direction = "above" if ep.direction > 0 else "below"
+        head = {
+            "residuals": f"Drift detected: {ep.residuals} learned tuple(s) in a row put the part "
+                         f"{direction} the estimate, by {ep.offset_x:+.3g} {unit} "
+                         f"({ep.offset_s:+.3g} in signal units)",
+            "reference_check": f"Drift detected by a reference check: the sensor reads "
+                               f"{ep.offset_s:+.3g} away from the reference "
+                               f"({ep.offset_x:+.3g} {unit})",
+        }[ep.source]
+        def sentence(text: str) -> str:
+            return text[:1].upper() + text[1:].rstrip(".") + "."
+
+        did = [a["message"] for a in ep.actions if a["action"] not in ("resolved", "dismissed")]
+        parts = [head + ".", *(sentence(d) for d in did[-2:])]
+        if ep.resolution:
+            parts.append(sentence(("Resolved: " if ep.status == "resolved" else "Dismissed: ")
+                                  + ep.resolution))
+        return sc.DriftEpisodePublic(
+            id=ep.id, mapping_id=ep.mapping_id, status=ep.status, source=ep.source,  # type: ignore[arg-type]
+            kind=ep.kind, policy=ep.policy, detected_at=ep.detected_at,  # type: ignore[arg-type]
+            since_tuple_id=ep.since_tuple_id, since_at=ep.since_at, direction=ep.direction,
+            statistic=ep.statistic, residuals=ep.residuals, offset_s=ep.offset_s,
+            offset_x=ep.offset_x, unit=unit, alarms=ep.alarms,
+            actions=[sc.DriftAction.model_validate(a) for a in ep.actions],
+            message=" ".join(parts),
+            reference_before_id=ep.reference_before_id, reference_after_id=ep.reference_after_id,
+            resolved_at=ep.resolved_at, resolution=ep.resolution,
+        )
+
+    def list_drift_episodes(self, mapping_id: int) -> list[sc.DriftEpisodePublic]:
+        def work(session: Session) -> list[sc.DriftEpisodePublic]:
+            mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
+            return [self._episode_public(ep, mapping.unit)
+                    for ep in repo.list_drift_episodes(session, mapping_id=mapping.id)]
+
+        return self._read(work)
+
+    def dismiss_drift(self, episode_id: int, reason: str, *, actor: str,
+                      idem: IdempotencyKey | None = None) -> sc.DriftEpisodePublic:
+        """A person says the episode needs nothing more; the monitor starts afresh."""
+        def work(session: Session, now: datetime) -> sc.DriftEpisodePublic:
+            ep = repo.get_drift_episode(session, episode_id=episode_id)
+            mapping = repo.get_mapping(session, mapping_id=ep.mapping_id, include_deleted=True)
+            if ep.status != "open":
+                raise Conflict(f"drift episode {ep.id} is {ep.status} already")
+            ep.status, ep.resolved_at = "dismissed", now
+            ep.resolution = reason or "dismissed by a person"
+            self._episode_action(ep, now, "dismissed", ep.resolution)
+            mapping.drift_monitor = md.Monitor().to_dict()
+            if ep.old_before is not None:
+                repo.bump_tuples_epoch(session, mapping=mapping)
+            repo.bump_revision(session, mapping=mapping, at=now)
+            self._event(session, at=now, actor=actor, kind="drift.dismissed",
+                        mapping_id=mapping.id, subject="drift", subject_id=ep.id, reason=reason)
+            return self._episode_public(ep, mapping.unit)
+
+        return self._write(actor=actor, idem=idem, out=sc.DriftEpisodePublic, work=work)
+
+    def check_reference(self, mapping_id: int, readings: dict[str, float], *, actor: str,
+                        idem: IdempotencyKey | None = None) -> sc.ReferenceCheckPublic:
+        """The part is at the reference (x = 0): the signal should be s_ref within the noise
+        band. If it is not, that is drift (an offset, measured exactly): an episode is opened
+        and, under ``auto``, the reference is recorded again from these readings."""
+        self._warm(mapping_id=mapping_id)
+
+        def work(session: Session, now: datetime) -> sc.ReferenceCheckPublic:
+            mapping = repo.get_mapping(session, mapping_id=mapping_id, for_update=True)
+            s_raw = self._signal(mapping, readings)
+            _, s_ref = self._require_reference(mapping)
+            offset = _finite(s_raw - s_ref, "readings")
+            fn = self._fitted(session, mapping)
+            offset_x = md.size_in_task_units(fn, offset, lo=mapping.range_lo, hi=mapping.range_hi)
+            within = abs(offset) <= mapping.noise_band
+            episode = None
+            re_referenced = False
+            self._event(session, at=now, actor=actor, kind="reference.checked",
+                        mapping_id=mapping.id, subject="mapping", subject_id=mapping.id,
+                        s_raw=s_raw, s_ref=s_ref, offset=offset, within_noise_band=within)
+            if not within:
+                open_ep = repo.open_drift_episode(session, mapping_id=mapping.id)
+                monitor = md.Monitor.from_dict(mapping.drift_monitor)
+                run = monitor.up if monitor.up.g >= monitor.down.g else monitor.down
+                alarm = md.DriftAlarm(direction=1 if offset_x > 0 else -1,
+                                      since=run.since if run.g > 0 else None, offset_s=offset,
+                                      offset_x=offset_x, count=0,
+                                      statistic=round(abs(offset) / mapping.noise_band, 6))
+                if open_ep is None:
+                    ep = self._open_episode(session, mapping=mapping, alarm=alarm, fn=fn, at=now,
+                                            actor=actor, source="reference_check",
+                                            readings=readings)
+                else:
+                    ep = open_ep
+                    ep.alarms += 1
+                    ep.offset_s += offset
+                    if mapping.drift_policy == "auto":
+                        self._re_reference(session, mapping=mapping, episode=ep, offset_s=offset,
+                                           since_id=alarm.since, at=now, actor=actor,
+                                           readings=readings)
+                    else:
+                        repo.bump_revision(session, mapping=mapping, at=now)
+                re_referenced = mapping.drift_policy == "auto"
+                if re_referenced:
+                    mapping.drift_monitor = md.Monitor().to_dict()
+                episode = self._episode_public(ep, mapping.unit)
+            return sc.ReferenceCheckPublic(
+                mapping_id=mapping.id, s_raw=s_raw, s_ref=s_ref, offset=offset, offset_x=offset_x,
+                within_noise_band=within, re_referenced=re_referenced, episode=episode)
+
+        return self._write(actor=actor, idem=idem, out=sc.ReferenceCheckPublic, work=work)
+
     # ------------------------------------------------------------------ mappings
 
     def _mapping_public(self, session: Session, rows: Sequence[m.Mapping]) -> list[sc.MappingPublic]:
         ids = [r.id for r in rows]
         tuples = repo.count_active_tuples(session, mapping_ids=ids)
         pending = repo.count_pending_steps(session, mapping_ids=ids)
+        drifts = repo.open_drift_episodes(session, mapping_ids=ids)
         out = []
         for r in rows:
+            ep = drifts.get(r.id)
             ref = repo.get_reference(session, reference_id=r.reference_id) if r.reference_id else None
             out.append(sc.MappingPublic(
                 **{f: getattr(r, f) for f in CONFIG_FIELDS},
@@ -346,6 +749,8 @@ class CalibrationService:
                 revision=r.revision, active_tuples=tuples.get(r.id, 0),
                 pending_steps=pending.get(r.id, 0), created_at=r.created_at,
                 updated_at=r.updated_at, deleted_at=r.deleted_at,
+                drift=self._episode_public(ep, r.unit) if ep is not None else None,
+                drift_statistic=round(md.Monitor.from_dict(r.drift_monitor).statistic, 3),
             ))
         return out
 
@@ -585,6 +990,8 @@ class CalibrationService:
         action: Callable[[m.Mapping, m.Attempt, method.Attempt, float], method.Attempt],
         answer: str, **event_data: Any,
     ) -> sc.AttemptPublic:
+        self._warm(attempt_id=attempt_id)
+
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
             row = repo.get_attempt(session, attempt_id=attempt_id, for_update=True)
             mapping = repo.get_mapping(session, mapping_id=row.mapping_id, include_deleted=True)
@@ -614,13 +1021,17 @@ class CalibrationService:
                 x, s, source = learned
                 if mapping.deleted_at is not None:
                     raise Conflict(f"mapping {mapping.id} was deleted; nothing can be learned")
+                fn_before = self._fitted(session, mapping)
                 t = self._add_tuple(session, mapping=mapping, x=x, s=s, source=source, at=now,
-                                    actor=actor, attempt_id=row.id)
+                                    actor=actor, attempt_id=row.id, measured_with=ref)
                 session.flush()
                 repo.bump_revision(session, mapping=mapping, at=now)
                 self._event(session, at=now, actor=actor, kind="tuple.added",
-                            mapping_id=mapping.id, subject="tuple", subject_id=t.id, x=x, s=s,
-                            source=source, attempt_id=row.id)
+                            mapping_id=mapping.id, subject="tuple", subject_id=t.id, x=t.x,
+                            s=t.s, source=source, attempt_id=row.id)
+                self._watch_drift(session, mapping=mapping, fn_before=fn_before, tuple_row=t,
+                                  informative=source != method.TupleSource.CONFIRMED_ESTIMATE,
+                                  at=now, actor=actor)
             session.flush()
             session.refresh(row)
             return self._attempt_public(session, row)
@@ -727,18 +1138,24 @@ class CalibrationService:
         if state.status == method.LoopStatus.ALIGNED:
             # the residual f_est⁻¹(s_k) of the final reading corrects C (the f_est the loop
             # used); the initial line is a guess, not an estimate: no correction from it
-            initial = self._fitted(session, mapping).initial
-            unwound = method.unwind(state, None if initial else self._inverse(session, mapping))
-            for x, s_j in unwound:
-                self._add_tuple(session, mapping=mapping, x=x, s=s_j, source="corrective_loop",
-                                at=at, actor=actor, loop_id=row.id)
-            if unwound:
+            fn_before = self._fitted(session, mapping)
+            unwound = method.unwind(state, None if fn_before.initial
+                                    else self._inverse(session, mapping))
+            ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
+            added = [self._add_tuple(session, mapping=mapping, x=x, s=s_j,
+                                     source="corrective_loop", at=at, actor=actor,
+                                     loop_id=row.id, measured_with=ref)
+                     for x, s_j in unwound]
+            if added:
                 session.flush()
                 repo.bump_revision(session, mapping=mapping, at=at)
                 self._event(session, at=at, actor=actor, kind="tuple.added",
                             mapping_id=mapping.id, subject="loop", subject_id=row.id,
-                            source="corrective_loop", count=len(unwound),
-                            tuples=[[x, s_j] for x, s_j in unwound])
+                            source="corrective_loop", count=len(added),
+                            tuples=[[t.x, t.s] for t in added])
+                # one residual per loop: its tuples share one root, they are not independent
+                self._watch_drift(session, mapping=mapping, fn_before=fn_before,
+                                  tuple_row=added[0], informative=True, at=at, actor=actor)
 
     def start_loop(self, mapping_id: int, readings: dict[str, float], *, actor: str,
                    idem: IdempotencyKey | None = None) -> sc.LoopPublic:
@@ -906,6 +1323,7 @@ class CalibrationService:
             row.discard_reason = None if active else (reason or "discarded by a person")
             session.add(m.TupleStatusChange(tuple_id=row.id, at=now, active=active,
                                             reason=reason, actor=actor))
+            repo.bump_tuples_epoch(session, mapping=mapping)
             repo.bump_revision(session, mapping=mapping, at=now)
             self._event(session, at=now, actor=actor,
                         kind="tuple.restored" if active else "tuple.discarded",
@@ -931,8 +1349,14 @@ class CalibrationService:
                 if cfg is None:
                     raise NotFound(f"mapping {mapping.id} did not exist at {at.isoformat()}",
                                    field="at")
-                xs, ss, sources = repo.tuple_arrays_at(session, mapping_id=mapping.id, at=at)
-                fn = _fit(xs, ss, sources, kind=cfg["estimator"],
+                xs, ss, sources, ids = repo.tuple_arrays_at(session, mapping_id=mapping.id, at=at)
+                old_before, old_weight = repo.drift_weighting_at(session, mapping_id=mapping.id,
+                                                                 at=at)
+                id_arr = np.asarray(ids, dtype=np.int64)
+                weights = (np.array([method.source_weight(src) for src in sources], dtype=float)
+                           * _policy_multipliers(id_arr, cfg, old_before=old_before,
+                                                 old_weight=old_weight))
+                fn = _fit(xs, ss, weights, kind=cfg["estimator"],
                           initial_slope=cfg["initial_slope"],
                           domain=(cfg["range_lo"], cfg["range_hi"]))
             lo, hi = cfg["range_lo"], cfg["range_hi"]

@@ -30,6 +30,9 @@ MATRIX: dict[tuple[str, str], str | None] = {
     ("POST", "/mappings/{mapping_id}/reference"): "operator",
     ("GET", "/mappings/{mapping_id}/references"): "viewer",
     ("GET", "/mappings/{mapping_id}/readings/latest"): "viewer",
+    ("POST", "/mappings/{mapping_id}/reference/check"): "controller",
+    ("GET", "/mappings/{mapping_id}/drift"): "viewer",
+    ("POST", "/drift/{episode_id}/dismiss"): "operator",
     ("POST", "/mappings/{mapping_id}/estimate"): "controller",
     ("POST", "/mappings/{mapping_id}/attempts"): "controller",
     ("GET", "/mappings/{mapping_id}/attempts"): "viewer",
@@ -63,6 +66,7 @@ MATRIX: dict[tuple[str, str], str | None] = {
 BODIES = {
     "/mappings": {**TABLE2_DISTANCE, "name": "matrix"},
     "/reference": {"position": 0.0, "readings": {"sensor1": 1.0}},
+    "/reference/check": {"readings": {"sensor1": 1.0}},
     "/estimate": {"readings": {"sensor1": 1.0}},
     "/attempts": {"readings": {"sensor1": 1.0}},
     "/check": {"right": True},
@@ -120,7 +124,7 @@ def test_role_matrix(secured):
     tup = client.post(f"{API}/mappings/{d['id']}/tuples", json=BODIES["/tuples"],
                       headers=admin).json()
     ids = {"mapping_id": d["id"], "attempt_id": attempt["id"], "loop_id": 999,
-           "tuple_id": tup["id"], "token_id": 999}
+           "tuple_id": tup["id"], "token_id": 999, "episode_id": 999}
     unauthorized_successes = []
     for (method, path), least in MATRIX.items():
         if path == "/events/stream":

@@ -120,6 +120,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/drift/{episode_id}/dismiss": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Dismiss Drift
+         * @description A person has looked at the drift and closes the episode; the monitor starts afresh.
+         */
+        post: operations["dismiss_drift"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/events": {
         parameters: {
             query?: never;
@@ -339,6 +359,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/mappings/{mapping_id}/drift": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Drift Episodes
+         * @description Every detected drift of the mapping, newest first: when, how large, what was done.
+         */
+        get: operations["list_drift_episodes"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/mappings/{mapping_id}/estimate": {
         parameters: {
             query?: never;
@@ -455,6 +495,27 @@ export interface paths {
          * @description Record p_ref and the raw readings at it (s_ref follows from the signal expression).
          */
         post: operations["record_reference"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/mappings/{mapping_id}/reference/check": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Check Reference
+         * @description Readings taken with the part at the reference: an offset beyond the noise band is
+         *     drift; under the `auto` policy the reference is recorded again from these readings.
+         */
+        post: operations["check_reference"];
         delete?: never;
         options?: never;
         head?: never;
@@ -787,6 +848,103 @@ export interface components {
             /** X */
             x: number[];
         };
+        /** DriftAction */
+        DriftAction: {
+            /**
+             * Action
+             * @description re_referenced, down_weighted, retired, reported, dismissed
+             */
+            action: string;
+            /**
+             * At
+             * Format: date-time
+             */
+            at: string;
+            /** Message */
+            message: string;
+        };
+        /**
+         * DriftEpisodePublic
+         * @description A detected drift: when, how large (signal and task units), what was done, how it ended.
+         */
+        DriftEpisodePublic: {
+            /** Actions */
+            actions: components["schemas"]["DriftAction"][];
+            /** Alarms */
+            alarms: number;
+            /**
+             * Detected At
+             * Format: date-time
+             */
+            detected_at: string;
+            /**
+             * Direction
+             * @description +1: true positions lie above the estimates, -1 below.
+             */
+            direction: number;
+            /** Id */
+            id: number;
+            /**
+             * Kind
+             * @description offset: the signal moved by a constant (re-referencing fixes it); shape: re-referencing did not explain it, the curve itself changed.
+             * @enum {string}
+             */
+            kind: "offset" | "shape";
+            /** Mapping Id */
+            mapping_id: number;
+            /** Message */
+            message: string;
+            /**
+             * Offset S
+             * @description Median signal residual of the run (signal units).
+             */
+            offset_s: number;
+            /**
+             * Offset X
+             * @description Median position residual of the run (task units).
+             */
+            offset_x: number;
+            /** Policy */
+            policy: string;
+            /** Reference After Id */
+            reference_after_id: number | null;
+            /** Reference Before Id */
+            reference_before_id: number | null;
+            /**
+             * Residuals
+             * @description Learned tuples in the run that raised the alarm.
+             */
+            residuals: number;
+            /** Resolution */
+            resolution: string | null;
+            /** Resolved At */
+            resolved_at: string | null;
+            /** Since At */
+            since_at: string | null;
+            /**
+             * Since Tuple Id
+             * @description The first tuple learned after the drift began (the CUSUM's change point).
+             */
+            since_tuple_id: number | null;
+            /**
+             * Source
+             * @description What detected it: a consistent run of residuals of learned tuples, or a reference check.
+             * @enum {string}
+             */
+            source: "residuals" | "reference_check";
+            /**
+             * Statistic
+             * @description The CUSUM sum that crossed the threshold, in σ.
+             */
+            statistic: number;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "open" | "resolved" | "dismissed";
+            /** Unit */
+            unit: string;
+        };
         /** ErrorBody */
         ErrorBody: {
             /** Detail */
@@ -1031,6 +1189,31 @@ export interface components {
              */
             description: string;
             /**
+             * Drift Half Life
+             * @description Tuples: under `forgetting` a tuple weighs half as much per this many newer ones.
+             * @default 30
+             */
+            drift_half_life: number;
+            /**
+             * Drift Policy
+             * @description What happens when the sensor drifts: `none` (the paper: every tuple counts alike, drift is only reported), `window` (only the newest `drift_window` tuples, and with `drift_window_age_s` > 0 only those younger than that), `forgetting` (a tuple's weight halves every `drift_half_life` newer tuples), `auto` (on detected drift: re-reference for an offset, then newer tuples outweigh older ones until they agree).
+             * @default auto
+             * @enum {string}
+             */
+            drift_policy: "none" | "window" | "forgetting" | "auto";
+            /**
+             * Drift Window
+             * @description Tuples the `window` policy keeps (the newest).
+             * @default 50
+             */
+            drift_window: number;
+            /**
+             * Drift Window Age S
+             * @description Seconds: the `window` policy also drops tuples older than this; 0 = no age limit.
+             * @default 0
+             */
+            drift_window_age_s: number;
+            /**
              * Estimator
              * @default rational
              * @enum {string}
@@ -1098,6 +1281,21 @@ export interface components {
             deleted_at: string | null;
             /** Description */
             description: string;
+            /** @description The open drift episode, if the sensor drifted and it is not resolved yet. */
+            drift: components["schemas"]["DriftEpisodePublic"] | null;
+            /** Drift Half Life */
+            drift_half_life: number;
+            /** Drift Policy */
+            drift_policy: string;
+            /**
+             * Drift Statistic
+             * @description The drift monitor's current sum, in σ (it alarms above 6).
+             */
+            drift_statistic: number;
+            /** Drift Window */
+            drift_window: number;
+            /** Drift Window Age S */
+            drift_window_age_s: number;
             /**
              * Estimator
              * @enum {string}
@@ -1149,6 +1347,27 @@ export interface components {
             coordinate?: components["schemas"]["Coordinate"];
             /** Description */
             description?: string;
+            /**
+             * Drift Half Life
+             * @description Tuples: under `forgetting` a tuple weighs half as much per this many newer ones.
+             */
+            drift_half_life?: number;
+            /**
+             * Drift Policy
+             * @description What happens when the sensor drifts: `none` (the paper: every tuple counts alike, drift is only reported), `window` (only the newest `drift_window` tuples, and with `drift_window_age_s` > 0 only those younger than that), `forgetting` (a tuple's weight halves every `drift_half_life` newer tuples), `auto` (on detected drift: re-reference for an offset, then newer tuples outweigh older ones until they agree).
+             * @enum {string}
+             */
+            drift_policy?: "none" | "window" | "forgetting" | "auto";
+            /**
+             * Drift Window
+             * @description Tuples the `window` policy keeps (the newest).
+             */
+            drift_window?: number;
+            /**
+             * Drift Window Age S
+             * @description Seconds: the `window` policy also drops tuples older than this; 0 = no age limit.
+             */
+            drift_window_age_s?: number;
             /**
              * Estimator
              * @enum {string}
@@ -1208,6 +1427,47 @@ export interface components {
              * @default
              */
             reason: string;
+        };
+        /**
+         * ReferenceCheckIn
+         * @description Readings taken with the part at the reference (x = 0): does the sensor still read s_ref?
+         */
+        ReferenceCheckIn: {
+            /**
+             * Readings
+             * @description Raw readings by channel name, e.g. {"sensor1": 512, "sensor2": 498}.
+             * @example {
+             *       "sensor1": 512,
+             *       "sensor2": 498
+             *     }
+             */
+            readings: {
+                [key: string]: number;
+            };
+        };
+        /** ReferenceCheckPublic */
+        ReferenceCheckPublic: {
+            episode: components["schemas"]["DriftEpisodePublic"] | null;
+            /** Mapping Id */
+            mapping_id: number;
+            /**
+             * Offset
+             * @description s_raw - s_ref: 0 when nothing drifted.
+             */
+            offset: number;
+            /**
+             * Offset X
+             * @description Where the current function would place the part for this offset, in task units (0 when nothing drifted).
+             */
+            offset_x: number;
+            /** Re Referenced */
+            re_referenced: boolean;
+            /** S Raw */
+            s_raw: number;
+            /** S Ref */
+            s_ref: number;
+            /** Within Noise Band */
+            within_noise_band: boolean;
         };
         /** ReferenceCreate */
         ReferenceCreate: {
@@ -1888,6 +2148,90 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AttemptPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    dismiss_drift: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The drift episode's id. */
+                episode_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReasonIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DriftEpisodePublic"];
                 };
             };
             /** @description No or unknown API token */
@@ -3137,6 +3481,83 @@ export interface operations {
             };
         };
     };
+    list_drift_episodes: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description The mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DriftEpisodePublic"][];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     estimate: {
         parameters: {
             query?: never;
@@ -3647,6 +4068,90 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["MappingPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    check_reference: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReferenceCheckIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ReferenceCheckPublic"];
                 };
             };
             /** @description No or unknown API token */

@@ -7,12 +7,16 @@ from fastapi import APIRouter, Path, status
 from changecal.api.deps import Controller, IdemKey, Operator, ServiceDep, Viewer
 from changecal.api.routes import ERRORS
 from changecal.schemas import (
+    DriftEpisodePublic,
     EstimatePublic,
     LatestReadings,
     MappingCreate,
     MappingPublic,
     MappingUpdate,
     ReadingsIn,
+    ReasonIn,
+    ReferenceCheckIn,
+    ReferenceCheckPublic,
     ReferenceCreate,
     ReferencePublic,
 )
@@ -63,6 +67,32 @@ def record_reference(body: ReferenceCreate, svc: ServiceDep, who: Operator, idem
 def list_references(svc: ServiceDep, _who: Viewer,
                     mapping_id: int = MappingId) -> list[ReferencePublic]:
     return svc.list_references(mapping_id)
+
+
+@router.post("/{mapping_id}/reference/check", name="check_reference")
+def check_reference(body: ReferenceCheckIn, svc: ServiceDep, who: Controller, idem: IdemKey,
+                    mapping_id: int = MappingId) -> ReferenceCheckPublic:
+    """Readings taken with the part at the reference: an offset beyond the noise band is
+    drift; under the `auto` policy the reference is recorded again from these readings."""
+    return svc.check_reference(mapping_id, body.readings, actor=who.actor, idem=idem)
+
+
+@router.get("/{mapping_id}/drift", name="list_drift_episodes")
+def list_drift_episodes(svc: ServiceDep, _who: Viewer,
+                        mapping_id: int = MappingId) -> list[DriftEpisodePublic]:
+    """Every detected drift of the mapping, newest first: when, how large, what was done."""
+    return svc.list_drift_episodes(mapping_id)
+
+
+drift_router = APIRouter(prefix="/drift", tags=["mappings"], responses=ERRORS)
+
+
+@drift_router.post("/{episode_id}/dismiss", name="dismiss_drift")
+def dismiss_drift(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+                  episode_id: int = Path(ge=1, le=2**62, description="The drift episode's id.")
+                  ) -> DriftEpisodePublic:
+    """A person has looked at the drift and closes the episode; the monitor starts afresh."""
+    return svc.dismiss_drift(episode_id, body.reason, actor=who.actor, idem=idem)
 
 
 @router.post("/{mapping_id}/estimate", name="estimate")

@@ -1,0 +1,238 @@
+"""Drift: detecting that the learned change function no longer matches the sensor, and the
+weights that let newer tuples outweigh older ones.
+
+A tuple learned while the cell works is a measurement of the change function: before it is
+stored, its *residual* against the current estimate says how far the two disagree. One large
+residual is an outlier (a bad search, a spike); residuals of one sign, again and again, are
+drift. The monitor is a two-sided CUSUM (Page 1954) on standardised residuals
+
+    z = (x − f_est⁻¹(s)) / σ,   σ = expected_error(s) / 1.645
+
+in task units: the expected error is the estimator's honest bound that about 9 of 10 errors
+stay within (the noise band's effect plus the interpolation error), so ``z`` is about unit
+normal while nothing has changed. The CUSUM accumulates ``g⁺ = max(0, g⁺ + z − k)`` and
+``g⁻ = max(0, g⁻ − z − k)`` and alarms when either exceeds ``h``; the change began with the
+first residual after that side last stood at 0.
+
+A confirmed estimate's residual is 0 by construction (its ``x`` *is* ``f_est⁻¹(s)``): it
+carries the information "the estimate was right", and it pulls the sums back by ``k``. That is
+what keeps occasional failed grasps (whose residuals are large by selection) from alarming.
+
+Everything here is pure: numbers and arrays in, numbers and arrays out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+
+__all__ = [
+    "DRIFT_POLICIES",
+    "DriftAlarm",
+    "DriftPolicy",
+    "Monitor",
+    "MonitorConfig",
+    "Residual",
+    "monitor_step",
+    "offset_estimate",
+    "policy_weights",
+    "residual",
+]
+
+DriftPolicy = Literal["none", "window", "forgetting", "auto"]
+DRIFT_POLICIES: tuple[str, ...] = ("none", "window", "forgetting", "auto")
+
+Z_CLIP = 20.0          # one residual moves a sum by at most this (a wild search is one vote)
+MAX_KEPT = 64          # residuals kept per side for the offset estimate
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """CUSUM parameters in units of σ: ``k`` the allowance, ``h`` the decision interval.
+
+    With k = 1 and h = 6 an in-control monitor alarms about once in 10⁴ residuals per side
+    (Siegmund's approximation), a shift of 3σ after about 3 residuals.
+    """
+
+    k: float = 1.0
+    h: float = 6.0
+
+
+@dataclass(frozen=True)
+class Residual:
+    """One tuple's disagreement with the current estimate.
+
+    ``x_residual`` in task units (measured x − estimated x), ``s_residual`` in signal units
+    (measured s − f_est(x)), ``z`` standardised, ``informative`` False for a confirmed estimate
+    (its residual is 0 by construction).
+    """
+
+    x_residual: float
+    s_residual: float
+    z: float
+    informative: bool
+
+
+def residual(fn: Any, x: float, s: float, *, noise_band: float, lo: float, hi: float,
+             informative: bool = True) -> Residual:
+    """The residual of tuple ``(x, s)`` against ``fn`` (a ``FittedFunction``).
+
+    ``lo``/``hi`` bound the inverse (the mapping's range widened by its span, as estimates
+    are). Always finite.
+    """
+    span = hi - lo
+    x_est = float(fn.inverse(s, lo - span, hi + span))
+    s_est = float(fn.forward(x))
+    sigma = float(fn.expected_error(s, noise_band)) / 1.645
+    sigma = max(sigma, 1e-9 * max(1.0, abs(span)))
+    dx = x - x_est
+    z = float(np.clip(dx / sigma, -Z_CLIP, Z_CLIP)) if informative else 0.0
+    return Residual(x_residual=dx if informative else 0.0,
+                    s_residual=(s - s_est) if informative else 0.0, z=z,
+                    informative=informative)
+
+
+@dataclass(frozen=True)
+class Side:
+    """One side of the CUSUM: its sum, the residuals since it last stood at 0."""
+
+    g: float = 0.0
+    since: int | None = None            # the caller's id of the first residual of this run
+    s_residuals: tuple[float, ...] = ()
+    x_residuals: tuple[float, ...] = ()
+    count: int = 0                       # residuals in this run, informative or not
+
+
+@dataclass(frozen=True)
+class Monitor:
+    """The drift monitor's state: both sides and how many residuals it has seen.
+
+    ``quiet`` counts residuals since the last alarm (or reset) that did not alarm.
+    """
+
+    up: Side = field(default_factory=Side)
+    down: Side = field(default_factory=Side)
+    n: int = 0
+    quiet: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> Monitor:
+        if not data:
+            return cls()
+
+        def side(d: dict[str, Any] | None) -> Side:
+            d = d or {}
+            return Side(g=float(d.get("g", 0.0)), since=d.get("since"),
+                        s_residuals=tuple(d.get("s_residuals", ())),
+                        x_residuals=tuple(d.get("x_residuals", ())),
+                        count=int(d.get("count", 0)))
+
+        return cls(up=side(data.get("up")), down=side(data.get("down")),
+                   n=int(data.get("n", 0)), quiet=int(data.get("quiet", 0)))
+
+    @property
+    def statistic(self) -> float:
+        """The larger of the two sums (in σ)."""
+        return max(self.up.g, self.down.g)
+
+
+@dataclass(frozen=True)
+class DriftAlarm:
+    """The monitor decided that the function has drifted.
+
+    ``direction`` +1 when measured x lies above the estimate; ``since`` the caller's id of the
+    first residual of the run; ``offset_s`` the median signal residual of the run's informative
+    residuals (a pure offset of the signal is exactly this), ``offset_x`` the same in task units;
+    ``count`` residuals in the run; ``statistic`` the sum that crossed ``h``.
+    """
+
+    direction: int
+    since: int | None
+    offset_s: float
+    offset_x: float
+    count: int
+    statistic: float
+
+
+def _advance(side: Side, z: float, r: Residual, ident: int, k: float) -> Side:
+    g = max(0.0, side.g + z - k)
+    if g == 0.0:
+        return Side()
+    start = side.since if side.g > 0.0 else ident
+    s_res, x_res = side.s_residuals, side.x_residuals
+    if r.informative:
+        s_res = (s_res + (r.s_residual,))[-MAX_KEPT:]
+        x_res = (x_res + (r.x_residual,))[-MAX_KEPT:]
+    return Side(g=g, since=start, s_residuals=s_res, x_residuals=x_res,
+                count=(side.count if side.g > 0.0 else 0) + 1)
+
+
+def monitor_step(monitor: Monitor, r: Residual, ident: int,
+                 config: MonitorConfig = MonitorConfig()) -> tuple[Monitor, DriftAlarm | None]:
+    """Feed one residual (``ident``: the caller's id for it, e.g. the tuple's id).
+
+    Returns the new state and an alarm, if this residual made a sum cross ``h``. After an
+    alarm the state is reset (the caller acts, then watches afresh); ``quiet`` restarts.
+    """
+    up = _advance(monitor.up, r.z, r, ident, config.k)
+    down = _advance(monitor.down, -r.z, r, ident, config.k)
+    n = monitor.n + 1
+    for side, direction in ((up, 1), (down, -1)):
+        if side.g > config.h:
+            offset_s = offset_estimate(side.s_residuals)
+            offset_x = offset_estimate(side.x_residuals)
+            alarm = DriftAlarm(direction=direction, since=side.since, offset_s=offset_s,
+                               offset_x=offset_x, count=side.count,
+                               statistic=round(side.g, 6))
+            return Monitor(n=n, quiet=0), alarm
+    return replace(monitor, up=up, down=down, n=n, quiet=monitor.quiet + 1), None
+
+
+def offset_estimate(values: tuple[float, ...] | list[float] | np.ndarray) -> float:
+    """The median of ``values`` (robust to one bad search), 0.0 for none. Shape (n,)."""
+    arr = np.asarray(values, dtype=float)
+    arr = arr[np.isfinite(arr)]
+    return float(np.median(arr)) if arr.size else 0.0
+
+
+def policy_weights(ids: np.ndarray, *, policy: str, window: int | None = None,
+                   half_life: float | None = None, old_before: int | None = None,
+                   old_weight: float = 1.0) -> np.ndarray:
+    """Multipliers of the tuples' weights under a drift policy. Shape (n,) like ``ids``.
+
+    ``ids`` are the tuples' ids, increasing with the order they were learned in.
+
+    - ``none``, ``auto``: 1 (``auto`` also scales tuples with ``id < old_before`` by
+      ``old_weight`` while a drift episode is open).
+    - ``window``: 1 for the newest ``window`` tuples, 0 for the rest (an age window is applied
+      by the caller when it selects tuples).
+    - ``forgetting``: 0.5 ** (rank from the newest / ``half_life``), rank 0 the newest.
+    """
+    ids = np.asarray(ids)
+    n = ids.shape[0]
+    w = np.ones(n, dtype=float)
+    if n == 0:
+        return w
+    order = np.argsort(ids, kind="stable")
+    rank = np.empty(n, dtype=float)
+    rank[order] = np.arange(n - 1, -1, -1, dtype=float)     # newest has rank 0
+    if policy == "window" and window is not None:
+        w = np.where(rank < window, 1.0, 0.0)
+    elif policy == "forgetting" and half_life is not None and half_life > 0:
+        w = np.power(0.5, rank / half_life)
+    if old_before is not None and old_weight != 1.0:
+        w = np.where(ids < old_before, w * old_weight, w)
+    return w
+
+
+def size_in_task_units(fn: Any, offset_s: float, *, lo: float, hi: float) -> float:
+    """How far a signal offset moves the estimate at the reference: f_est⁻¹(offset_s)."""
+    span = hi - lo
+    value = float(fn.inverse(offset_s, lo - span, hi + span))
+    return value if math.isfinite(value) else 0.0

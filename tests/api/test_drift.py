@@ -1,0 +1,211 @@
+"""Drift over HTTP: detection from learned tuples, the policies, re-referencing, reference
+checks, the history, and that nothing alarms while nothing drifts."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from tests.api.conftest import API, S_REF, distance_signal, post, rotation_signal
+from tests.conftest import TABLE2_DISTANCE, TABLE2_ROTATION
+
+TOLERANCE = 5.0   # a grasp holds when the estimate is this close (mm)
+
+
+def run_attempt(client, mapping: dict, x_true: float, offset: float = 0.0,
+                rng: random.Random | None = None) -> dict:
+    """One Case 1 execution like a cell does it: estimate, check, search if wrong."""
+    noise = rng.gauss(0.0, 0.5) if rng else 0.0
+    a = post(client, f"/mappings/{mapping['id']}/attempts",
+             {"readings": {"sensor1": distance_signal(x_true) + offset + noise}})
+    if abs(a["x_est"] - x_true) <= TOLERANCE:
+        return post(client, f"/attempts/{a['id']}/check", {"right": True})
+    post(client, f"/attempts/{a['id']}/check", {"right": False, "guidance": "search"})
+    return post(client, f"/attempts/{a['id']}/position",
+                {"position": mapping["reference"]["position"] + x_true})
+
+
+def make_distance(client, **config) -> dict:
+    m = post(client, "/mappings", {**TABLE2_DISTANCE, **config})
+    return post(client, f"/mappings/{m['id']}/reference",
+                {"position": 100.0, "readings": {"sensor1": S_REF}})
+
+
+def learn(client, mapping, n: int, *, offset: float = 0.0, seed: int = 0) -> list[dict]:
+    rng = random.Random(seed)
+    return [run_attempt(client, mapping, rng.uniform(-200, 200), offset, rng) for _ in range(n)]
+
+
+def mapping_now(client, mapping) -> dict:
+    return client.get(f"{API}/mappings/{mapping['id']}").json()
+
+
+def episodes(client, mapping) -> list[dict]:
+    r = client.get(f"{API}/mappings/{mapping['id']}/drift")
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def test_new_mappings_default_to_auto(client):
+    m = post(client, "/mappings", TABLE2_DISTANCE)
+    assert (m["drift_policy"], m["drift_window"], m["drift_half_life"]) == ("auto", 50, 30.0)
+    assert m["drift"] is None and m["drift_statistic"] == 0.0
+
+
+@pytest.mark.parametrize("policy", ["none", "window", "forgetting", "auto"])
+def test_no_false_alarm_without_drift(client, policy):
+    m = make_distance(client, drift_policy=policy, name=f"quiet {policy}")
+    learn(client, m, 60, seed=3)
+    assert episodes(client, m) == []
+    assert mapping_now(client, m)["drift"] is None
+
+
+def test_an_offset_is_detected_and_re_referenced_under_auto(client):
+    m = make_distance(client)
+    learn(client, m, 25)
+    before = client.get(f"{API}/mappings/{m['id']}/function").json()
+    ref_before = mapping_now(client, m)["reference"]
+    # the sensor was knocked: +12 counts from now on
+    outcomes = learn(client, m, 8, offset=12.0, seed=1)
+    eps = episodes(client, m)
+    assert len(eps) == 1, eps
+    ep = eps[0]
+    assert ep["status"] == "open" and ep["source"] == "residuals" and ep["kind"] == "offset"
+    assert ep["offset_s"] == pytest.approx(12.0, abs=1.5)
+    assert ep["unit"] == "mm" and ep["direction"] in (1, -1)
+    assert [a["action"] for a in ep["actions"]] == ["re_referenced"]
+    now = mapping_now(client, m)
+    assert now["drift"]["id"] == ep["id"] and "Drift detected" in now["drift"]["message"]
+    assert now["reference"]["s_ref"] == pytest.approx(ref_before["s_ref"] + ep["offset_s"])
+    assert now["reference"]["position"] == ref_before["position"]
+    assert ep["reference_before_id"] == ref_before["id"]
+    assert ep["reference_after_id"] == now["reference"]["id"]
+    # the tuples learned under the drift before the alarm were retired and re-learned
+    tuples = client.get(f"{API}/mappings/{m['id']}/tuples").json()
+    retired = [t for t in tuples if not t["active"]]
+    assert retired and all(f"episode {ep['id']}" in t["discard_reason"] for t in retired)
+    copies = [t for t in tuples if t["note"].startswith("re-referenced copy of")]
+    assert len(copies) == len(retired)
+    # afterwards the estimates are as right as on a mapping that never drifted
+    after = learn(client, m, 12, offset=12.0, seed=2)
+    control = make_distance(client, name="control")
+    learn(client, control, 33)
+    undisturbed = learn(client, control, 12, seed=2)
+    assert (sum(a["right_first_time"] for a in after)
+            >= sum(a["right_first_time"] for a in undisturbed) - 1)
+    assert sum(a["right_first_time"] for a in outcomes) < 8
+    # quiet for long enough: resolved; the function before the drift is still there
+    ep = episodes(client, m)[0]
+    assert ep["status"] == "resolved" and ep["resolved_at"] is not None
+    assert mapping_now(client, m)["drift"] is None
+    old = client.get(f"{API}/mappings/{m['id']}/function",
+                     params={"at": ep["detected_at"]}).json()
+    assert old["tuples_used"] >= before["tuples_used"]
+    kinds = [e["kind"] for e in client.get(f"{API}/mappings/{m['id']}/events",
+                                           params={"limit": 500}).json()]
+    assert "drift.detected" in kinds and "drift.resolved" in kinds
+
+
+def test_policy_none_reports_and_changes_nothing(client):
+    m = make_distance(client, drift_policy="none")
+    learn(client, m, 25)
+    ref = mapping_now(client, m)["reference"]
+    learn(client, m, 8, offset=12.0, seed=1)
+    eps = episodes(client, m)
+    assert len(eps) == 1 and eps[0]["actions"][0]["action"] == "reported"
+    assert "policy none" in eps[0]["message"]
+    assert mapping_now(client, m)["reference"]["id"] == ref["id"]
+    assert all(t["active"] for t in client.get(f"{API}/mappings/{m['id']}/tuples").json())
+    # a person dismisses it
+    ep = post(client, f"/drift/{eps[0]['id']}/dismiss", {"reason": "sensor re-mounted"})
+    assert ep["status"] == "dismissed" and ep["resolution"] == "sensor re-mounted"
+    assert mapping_now(client, m)["drift"] is None
+    r = client.post(f"{API}/drift/{eps[0]['id']}/dismiss", json={})
+    assert r.status_code == 409
+    assert client.post(f"{API}/drift/999999/dismiss", json={}).status_code == 404
+
+
+def test_window_policy_uses_only_the_newest_tuples(client):
+    m = make_distance(client, drift_policy="window", drift_window=5)
+    learn(client, m, 12)
+    est = post(client, f"/mappings/{m['id']}/estimate",
+               {"readings": {"sensor1": distance_signal(50.0)}})
+    assert est["tuples_used"] == 5
+
+
+def test_forgetting_weights_follow_the_newest(client):
+    """Contradicting tuples at one x: under forgetting the newer ones win."""
+    m = make_distance(client, drift_policy="forgetting", drift_half_life=2.0)
+    post(client, f"/mappings/{m['id']}/tuples/import",
+         {"tuples": [{"x": 100.0, "s": -60.0}] * 10 + [{"x": 100.0, "s": -80.0}] * 10})
+    f = client.get(f"{API}/mappings/{m['id']}/function").json()
+    s_at_100 = f["knots"]["s"][f["knots"]["x"].index(pytest.approx(100.0))]
+    assert s_at_100 == pytest.approx(-80.0, abs=1.0)
+    post(client, "/mappings", {**TABLE2_DISTANCE, "name": "plain", "drift_policy": "none"})
+
+
+def test_reference_check(client):
+    m = make_distance(client)
+    learn(client, m, 10)
+    ok = post(client, f"/mappings/{m['id']}/reference/check", {"readings": {"sensor1": S_REF + 1}})
+    assert ok["within_noise_band"] and ok["episode"] is None and not ok["re_referenced"]
+    bad = post(client, f"/mappings/{m['id']}/reference/check",
+               {"readings": {"sensor1": S_REF + 20}})
+    assert not bad["within_noise_band"] and bad["re_referenced"]
+    assert bad["offset"] == pytest.approx(20.0)
+    assert bad["episode"]["source"] == "reference_check"
+    now = mapping_now(client, m)
+    assert now["reference"]["s_ref"] == pytest.approx(S_REF + 20)
+    assert now["reference"]["readings"] == {"sensor1": S_REF + 20}
+    # estimates now use the new reference
+    a = run_attempt(client, now, 80.0, offset=20.0)
+    assert a["right_first_time"]
+
+
+def test_reference_check_refuses_bad_input(client):
+    m = make_distance(client)
+    r = client.post(f"{API}/mappings/{m['id']}/reference/check", json={"readings": {"sensr1": 1}})
+    assert r.status_code == 422 and r.json()["errors"][0]["field"].startswith("readings")
+    r = client.post(f"{API}/mappings/{m['id']}/reference/check",
+                    json={"readings": {"sensor1": "NaN"}})
+    assert r.status_code == 422
+    plain = post(client, "/mappings", {**TABLE2_DISTANCE, "name": "no reference"})
+    r = client.post(f"{API}/mappings/{plain['id']}/reference/check",
+                    json={"readings": {"sensor1": 1.0}})
+    assert r.status_code == 409
+
+
+@pytest.mark.parametrize("field,value", [("drift_policy", "sometimes"), ("drift_window", 1),
+                                         ("drift_window", 2.5), ("drift_half_life", 0),
+                                         ("drift_window_age_s", -1), ("drift_half_life", "NaN")])
+def test_bad_drift_config_names_the_field(client, field, value):
+    r = client.post(f"{API}/mappings", json={**TABLE2_DISTANCE, field: value})
+    assert r.status_code == 422
+    assert r.json()["errors"][0]["field"] == field
+
+
+def test_rotation_loops_without_drift_raise_no_alarm(client):
+    """Case 2: one residual per aligned loop feeds the monitor; noiseless loops on an
+    arcus-tangens curve (which the rational estimator cannot fit exactly) stay quiet."""
+    m = post(client, "/mappings", TABLE2_ROTATION)
+    m = post(client, f"/mappings/{m['id']}/reference",
+             {"position": 0.0, "readings": {"sensor1": 300.0, "sensor2": 300.0}})
+    rng = random.Random(5)
+
+    def loop(angle: float, offset: float) -> dict:
+        applied = 0.0
+
+        def rd() -> dict:
+            return {"readings": {"sensor1": 300.0 + rotation_signal(angle - applied) + offset,
+                                 "sensor2": 300.0}}
+
+        lp = post(client, f"/mappings/{m['id']}/loops", rd())
+        while lp["move"] is not None:
+            applied += lp["move"]
+            lp = post(client, f"/loops/{lp['id']}/readings", rd())
+        return lp
+
+    for _ in range(20):
+        loop(rng.uniform(-9, 9), 0.0)
+    assert episodes(client, m) == []
