@@ -45,7 +45,9 @@ __all__ = [
 DriftPolicy = Literal["none", "window", "forgetting", "auto"]
 DRIFT_POLICIES: tuple[str, ...] = ("none", "window", "forgetting", "auto")
 
-Z_CLIP = 20.0          # one residual moves a sum by at most this (a wild search is one vote)
+# One residual moves a sum by at most Z_CLIP − k = 3: with h = 6 no single outlier and no
+# pair can alarm, three in a row of one sign can (a sequential test, not an outlier test).
+Z_CLIP = 4.0
 MAX_KEPT = 64          # residuals kept per side for the offset estimate
 
 
@@ -54,7 +56,8 @@ class MonitorConfig:
     """CUSUM parameters in units of σ: ``k`` the allowance, ``h`` the decision interval.
 
     With k = 1 and h = 6 an in-control monitor alarms about once in 10⁴ residuals per side
-    (Siegmund's approximation), a shift of 3σ after about 3 residuals.
+    (Siegmund's approximation); a shift of 4σ or more (each residual clipped to 4σ) after
+    3 residuals, of 2σ after 7.
     """
 
     k: float = 1.0
@@ -180,8 +183,9 @@ def monitor_step(monitor: Monitor, r: Residual, ident: int,
     Returns the new state and an alarm, if this residual made a sum cross ``h``. After an
     alarm the state is reset (the caller acts, then watches afresh); ``quiet`` restarts.
     """
-    up = _advance(monitor.up, r.z, r, ident, config.k)
-    down = _advance(monitor.down, -r.z, r, ident, config.k)
+    z = float(np.clip(r.z, -Z_CLIP, Z_CLIP))
+    up = _advance(monitor.up, z, r, ident, config.k)
+    down = _advance(monitor.down, -z, r, ident, config.k)
     n = monitor.n + 1
     for side, direction in ((up, 1), (down, -1)):
         if side.g > config.h:

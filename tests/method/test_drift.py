@@ -1,0 +1,144 @@
+"""The drift monitor and the policy weights (pure): properties over generated inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from changecal.method import fit
+from changecal.method.drift import (
+    Monitor,
+    MonitorConfig,
+    Residual,
+    monitor_step,
+    offset_estimate,
+    policy_weights,
+    residual,
+)
+
+finite = st.floats(min_value=-50, max_value=50, allow_nan=False, allow_infinity=False)
+
+
+def res(z: float, s: float = 0.0, informative: bool = True) -> Residual:
+    return Residual(x_residual=z, s_residual=s, z=z, informative=informative)
+
+
+def feed(zs, config=None, s=None):
+    config = config or MonitorConfig()
+    monitor, alarms = Monitor(), []
+    for i, z in enumerate(zs):
+        monitor, alarm = monitor_step(monitor, res(z, s[i] if s is not None else z), i, config)
+        if alarm is not None:
+            alarms.append((i, alarm))
+    return monitor, alarms
+
+
+@given(st.lists(st.floats(min_value=-1.0, max_value=1.0), max_size=500))
+def test_residuals_within_the_allowance_never_alarm(zs):
+    monitor, alarms = feed(zs)
+    assert alarms == [] and monitor.statistic == 0.0
+
+
+@given(st.floats(min_value=1.5, max_value=20.0), st.sampled_from([1, -1]),
+       st.integers(min_value=0, max_value=50))
+def test_a_sustained_shift_alarms_within_the_bound(z, sign, quiet_before):
+    cfg = MonitorConfig()
+    zs = [0.0] * quiet_before + [sign * z] * 100
+    _, alarms = feed(zs, cfg)
+    assert alarms, "a sustained shift must alarm"
+    i, alarm = alarms[0]
+    expected = math.floor(cfg.h / (min(z, 4.0) - cfg.k)) + 1
+    assert i - quiet_before + 1 <= expected
+    assert alarm.direction == sign
+    assert alarm.since == quiet_before          # the change point is the first shifted one
+
+
+@given(st.lists(finite, max_size=300))
+def test_the_state_round_trips_and_stays_finite(zs):
+    monitor = Monitor()
+    for i, z in enumerate(zs):
+        monitor, _ = monitor_step(monitor, res(z), i)
+        again = Monitor.from_dict(monitor.to_dict())
+        assert again == monitor
+        assert math.isfinite(monitor.statistic) and monitor.statistic >= 0
+
+
+@given(st.floats(min_value=-1e6, max_value=1e6), st.floats(min_value=-1e6, max_value=1e6))
+def test_no_outlier_and_no_pair_alarms_but_three_in_a_row_do(a, b):
+    """Each residual is clipped to 4σ: a sequential test, not an outlier test."""
+    assert feed([a])[1] == [] and feed([a, b])[1] == []
+    assert feed([1e6, 1e6, 1e6])[1] and feed([-1e6, -1e6, -1e6])[1]
+
+
+def test_confirmed_estimates_pull_the_sums_back():
+    """Occasional failures (z = 4) between right estimates (z = 0) never alarm."""
+    zs = ([4.0] + [0.0] * 5) * 50
+    _, alarms = feed(zs)
+    assert alarms == []
+
+
+def test_the_offset_is_the_median_of_the_run():
+    s = [0.0] * 5 + [8.0, 30.0, 7.9, 8.1, 8.2]     # one bad search among them
+    _, alarms = feed([0.0] * 5 + [5.0] * 5, s=s)
+    assert alarms and alarms[0][0] == 7              # the third shifted residual alarms
+    assert alarms[0][1].offset_s == pytest.approx(8.0)
+    assert offset_estimate([]) == 0.0
+    assert offset_estimate([1.0, float("nan"), 3.0]) == 2.0
+
+
+@given(st.integers(min_value=0, max_value=300), st.integers(min_value=1, max_value=400))
+def test_window_keeps_exactly_the_newest(n, window):
+    ids = np.random.default_rng(n).permutation(np.arange(1, n + 1) * 3)
+    w = policy_weights(ids, policy="window", window=window)
+    assert w.shape == ids.shape
+    assert int(w.sum()) == min(n, window)
+    if n:
+        kept = ids[w == 1.0]
+        dropped = ids[w == 0.0]
+        assert not dropped.size or dropped.max() < kept.min()
+
+
+@given(st.integers(min_value=1, max_value=300), st.floats(min_value=0.5, max_value=1000))
+def test_forgetting_decays_with_age_and_halves_per_half_life(n, half_life):
+    ids = np.arange(10, 10 + n)
+    w = policy_weights(ids, policy="forgetting", half_life=half_life)
+    assert np.all((w > 0) & (w <= 1)) and w[-1] == 1.0
+    assert np.all(np.diff(w) >= 0)
+    if n > 1:
+        assert w[-2] == pytest.approx(0.5 ** (1 / half_life))
+
+
+@given(st.integers(min_value=0, max_value=200), st.integers(min_value=0, max_value=250),
+       st.floats(min_value=0.0, max_value=1.0))
+def test_old_tuples_are_scaled_only_below_the_cut(n, cut, weight):
+    ids = np.arange(1, n + 1)
+    w = policy_weights(ids, policy="auto", old_before=cut, old_weight=weight)
+    assert np.all(w[ids >= cut] == 1.0)
+    assert np.allclose(w[ids < cut], weight)
+    assert np.all(policy_weights(ids, policy="none") == 1.0)
+
+
+@settings(max_examples=60)
+@given(st.lists(st.floats(min_value=-200, max_value=200), min_size=0, max_size=30, unique=True),
+       st.floats(min_value=-300, max_value=300), st.floats(min_value=-300, max_value=300))
+def test_residual_is_finite_for_any_function_and_tuple(xs, x, s):
+    xs_arr = np.array([v for v in xs if abs(v) > 1e-3])
+    fn = fit(xs_arr, -0.8 * xs_arr, kind="rational")
+    r = residual(fn, x, s, noise_band=3.0, lo=-240, hi=240)
+    assert math.isfinite(r.z) and math.isfinite(r.x_residual) and math.isfinite(r.s_residual)
+    assert abs(r.z) <= 4.0
+    assert residual(fn, x, s, noise_band=3.0, lo=-240, hi=240, informative=False).z == 0.0
+
+
+def test_residual_of_a_point_on_the_function_is_small():
+    xs = np.linspace(-200, 200, 41)
+    xs = xs[xs != 0]
+    fn = fit(xs, -150 * np.tanh(xs / 120), kind="pchip")
+    r = residual(fn, 90.0, float(fn.forward(90.0)), noise_band=2.0, lo=-240, hi=240)
+    assert abs(r.z) < 0.5
+    shifted = residual(fn, 90.0, float(fn.forward(90.0)) + 12.0, noise_band=2.0, lo=-240, hi=240)
+    assert shifted.s_residual == pytest.approx(12.0) and abs(shifted.z) > 3
