@@ -52,6 +52,7 @@ from .gp2d12 import GP2D12, GP2D12_CONFIG, SensorConfig, volts
 from .snapshot import CellSnapshot, Counters, Pose, SensorView, Vec3
 
 __all__ = [
+    "BracketShift",
     "CellConfig",
     "SimClock",
     "CellStopped",
@@ -64,6 +65,29 @@ __all__ = [
 
 SearchPattern = Literal["outward", "sweep"]
 SearchReport = Literal["first", "center"]
+
+
+@dataclass(frozen=True)
+class BracketShift:
+    """A geometric change of the fixture: from ``at_s`` on, the bracket of sensor ``sensor``
+    (0 = sensor 1, 1 = sensor 2) stands ``setback_mm`` further back along its beam (−x, away
+    from the belt; negative: closer to it), e.g. its clamp slipped after a knock.
+
+    Unlike a voltage offset (:class:`sim.gp2d12.Drift`), this changes the change function
+    itself: the sensor now reads ``V(d + setback)``, and since the GP2D12's curve is not
+    linear, re-referencing (moving ``s_ref`` by the offset at x = 0) leaves a slope error that
+    grows with |x|. The robot, the belt and the reference position are not moved.
+    """
+
+    setback_mm: float = 0.0
+    at_s: float = math.inf
+    sensor: int = 0
+
+    def setback(self, which: int, t: float | None) -> float:
+        """How far sensor ``which`` stands back at time ``t`` (``None``: before any change)."""
+        if which != self.sensor or not self.setback_mm or t is None or t < self.at_s:
+            return 0.0
+        return self.setback_mm
 
 
 @dataclass(frozen=True)
@@ -86,6 +110,7 @@ class CellConfig:
     reference_distance_mm: float = 450.0
     sensor1: SensorConfig = GP2D12_CONFIG
     sensor2: SensorConfig = GP2D12_CONFIG
+    bracket_shift: BracketShift = field(default_factory=BracketShift)
     # robot and gripper
     grasp_tolerance_mm: float = 10.0
     speed_xy_mm_s: float = 500.0
@@ -121,6 +146,10 @@ class CellConfig:
     @property
     def sensor_ys(self) -> tuple[float, float]:
         return self.pick_y, self.pick_y + self.sensor_spacing_mm
+
+    def sensor_x_at(self, which: int, t: float | None) -> float:
+        """Where sensor ``which`` stands at time ``t`` (its bracket may have shifted)."""
+        return self.sensor_x - self.bracket_shift.setback(which, t)
 
 
 @dataclass(frozen=True)
@@ -359,9 +388,10 @@ class Cell:
                 rod = replace(rod, y=rod.y - travel * (1.0 - u))
         return rod
 
-    def _beam_distance(self, rod: Pose, y: float) -> float:
+    def _beam_distance(self, rod: Pose, y: float, sensor_x: float | None = None) -> float:
         """Distance from a sensor at (sensor_x, y) along +x to the rod's surface (inf: none)."""
         c = self.config
+        sensor_x = c.sensor_x if sensor_x is None else sensor_x
         if self._rod_state == "in_box":
             return math.inf
         yaw = math.radians(rod.yaw_deg)
@@ -369,13 +399,20 @@ class Cell:
         if abs(along) > 0.5 * c.rod_length_mm:
             return math.inf
         surface = self.axis_x_at(rod, y) - c.rod_radius_mm / abs(math.cos(yaw))
-        return surface - c.sensor_x
+        return surface - sensor_x
 
     def distances(self) -> tuple[float, float]:
         """True distances seen by sensor 1 and sensor 2 now (mm; inf when they see nothing)."""
         with self._lock:
             rod = self._rod_now()
-            return tuple(self._beam_distance(rod, y) for y in self.config.sensor_ys)  # type: ignore[return-value]
+            t = self.clock.t
+            c = self.config
+            return tuple(self._beam_distance(rod, y, c.sensor_x_at(i, t))  # type: ignore[return-value]
+                         for i, y in enumerate(c.sensor_ys))
+
+    def setback(self, which: int, t: float | None = None) -> float:
+        """How far sensor ``which``'s bracket stands back at ``t`` (default: now), in mm."""
+        return self.config.bracket_shift.setback(which, self.clock.t if t is None else t)
 
     def displacement(self) -> tuple[float, float]:
         """The rod's true displacement from the reference: (x at the pick line, yaw)."""
@@ -396,31 +433,39 @@ class Cell:
         return v / sensor.cfg.lsb_v - 0.5
 
     def true_distance_function(self, x: np.ndarray, t: float | None = None) -> np.ndarray:
-        """f_real of the Distance mapping: sensor 1 relative to the reference, for a rod
-        displaced by x (mm) at the pick line, in counts."""
-        d_ref = self.config.reference_distance_mm
+        """f_real of the Distance mapping: sensor 1 relative to its true reading at the
+        reference at time ``t``, for a rod displaced by x (mm) at the pick line, in counts."""
+        d_ref = self.config.reference_distance_mm + self.config.bracket_shift.setback(0, t)
         x = np.asarray(x, dtype=float)
         return (self.true_signal_counts(0, d_ref + x, t)
                 - self.true_signal_counts(0, np.asarray(d_ref), t))
+
+    def true_distance_raw(self, x: np.ndarray, t: float | None = None) -> np.ndarray:
+        """Sensor 1's noise-free reading (fractional counts) for a rod displaced by x at time
+        ``t``, drift and bracket shift included: the change function in raw counts, so that
+        functions before and after a drift (and re-referencing) can be compared."""
+        d = self.config.reference_distance_mm + self.config.bracket_shift.setback(0, t)
+        return self.true_signal_counts(0, d + np.asarray(x, dtype=float), t)
 
     def true_rotation_function(self, yaw_deg: np.ndarray, t: float | None = None) -> np.ndarray:
         """f_real of the Rotation mapping: (sensor1 - sensor2) relative to the reference for
         the gripped rod at the reference, rotated by ``yaw_deg`` about the cup, in counts."""
         yaw = np.asarray(yaw_deg, dtype=float)
-        d1, d2 = self.rotation_distances(yaw)
-        d1r, d2r = self.rotation_distances(np.asarray(0.0))
+        d1, d2 = self.rotation_distances(yaw, t)
+        d1r, d2r = self.rotation_distances(np.asarray(0.0), t)
         s = self.true_signal_counts(0, d1, t) - self.true_signal_counts(1, d2, t)
         s_ref = self.true_signal_counts(0, d1r, t) - self.true_signal_counts(1, d2r, t)
         return s - s_ref
 
-    def rotation_distances(self, yaw_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def rotation_distances(self, yaw_deg: np.ndarray, t: float | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
         """Distances of sensor 1 and 2 for the rod at the reference, rotated by ``yaw_deg``
-        about the point where its axis crosses the pick line."""
+        about the point where its axis crosses the pick line (brackets as at ``t``)."""
         c = self.config
         yaw = np.radians(np.asarray(yaw_deg, dtype=float))
         r = c.rod_radius_mm / np.abs(np.cos(yaw))
-        d1 = -r - c.sensor_x
-        d2 = -c.sensor_spacing_mm * np.tan(yaw) - r - c.sensor_x
+        d1 = -r - c.sensor_x_at(0, t)
+        d2 = -c.sensor_spacing_mm * np.tan(yaw) - r - c.sensor_x_at(1, t)
         return d1, d2
 
     # ------------------------------------------------------------------ sensors
@@ -740,10 +785,11 @@ class Cell:
             g = self._motion.at(t)
             rod = self._rod_now(t)
             views = []
-            for sensor, y in zip(self.sensors, c.sensor_ys, strict=True):
-                d = self._beam_distance(rod, y)
+            for i, (sensor, y) in enumerate(zip(self.sensors, c.sensor_ys, strict=True)):
+                sx = c.sensor_x_at(i, t)
+                d = self._beam_distance(rod, y, sx)
                 shown = d if math.isfinite(d) else sensor.cfg.range_mm[1]
-                views.append(SensorView(sensor.name, (c.sensor_x, y, c.rod_axis_z),
+                views.append(SensorView(sensor.name, (sx, y, c.rod_axis_z),
                                         (1.0, 0.0, 0.0), float(shown), float(sensor.last)))
             ref = self.rod_pose_for(0.0, 0.0)
             bx, by, bz = c.box

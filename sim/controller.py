@@ -90,6 +90,10 @@ class ControllerConfig:
       ``update(Distance, HERE)``) or the ``center`` of the probes that hold.
     - ``max_loops``: corrective loops started before the controller gives up aligning a rod
       (a loop that gave up is undone, turning the rod back, and followed by a fresh one).
+    - ``drift_policy``: the mappings' drift policy (``none``: the paper, every tuple counts
+      alike and a detected drift is only reported; ``auto``: re-reference an offset, then let
+      newer tuples outweigh older ones; ``window``, ``forgetting``). Set when the mappings are
+      created; an existing mapping keeps its own.
     """
 
     estimator: str = "linear"
@@ -110,18 +114,21 @@ class ControllerConfig:
     max_loops: int = 2
     manual_timeout_s: float | None = 600.0
     poll_s: float = 0.1
+    drift_policy: Literal["none", "window", "forgetting", "auto"] = "none"
 
 
-#: The paper's program and Table 2: linear interpolation, one reading, first probe reported.
+#: The paper's program and Table 2: linear interpolation, one reading, first probe reported,
+#: no drift policy (every tuple counts alike; a detected drift is only reported).
 PAPER_CONTROLLER = ControllerConfig()
 #: Our defaults: the rational curve fit (the service's default); nine readings per estimate
 #: (0.45 s), trimmed mean; a robust reference;
 #: the Distance noise band from the measured noise (3 σ of the combined reading, ≈ 1.5 counts
 #: instead of Table 2's 5.0, which is 3 σ of a single reading); the search reports the centre
-#: of the probes that held. The Rotation noise band stays Table 2's 10.0.
+#: of the probes that held. The Rotation noise band stays Table 2's 10.0. Drift policy
+#: ``auto`` (the service's default for new mappings).
 DEFAULT_CONTROLLER = ControllerConfig(estimator="rational", readings=9, aggregate="trimmed",
                                       reference_aggregate="trimmed", distance_noise_band=None,
-                                      search_report="center")
+                                      search_report="center", drift_policy="auto")
 
 
 def aggregate(values: list[float], how: Aggregate) -> float:
@@ -198,7 +205,7 @@ class ServiceBrain:
               distance_noise_band: float, *, rerecord: bool = False) -> None:
         cc = self.client
         common = dict(task_frame="conveyor", estimator=cfg.estimator,
-                      initial_slope=cfg.initial_slope)
+                      initial_slope=cfg.initial_slope, drift_policy=cfg.drift_policy)
         lo, hi = cell.config.x_range
         dist = cc.ensure_mapping(
             name=self.names.distance, coordinate="translation_x", signal="sensor1",
@@ -338,8 +345,12 @@ class OracleBrain:
         self.max_steps = cfg.max_loop_steps
 
     def _distance(self, which: int, counts: float) -> float:
+        """The distance the reading means, measured from where the sensor stood at the setup
+        (the oracle knows the drift offset and any shift of the bracket)."""
         sensor = self.cell.sensors[which]
-        return float(distance_from_counts(counts, sensor.cfg, sensor.offset_v(self.cell.t)))
+        t = self.cell.t
+        d = float(distance_from_counts(counts, sensor.cfg, sensor.offset_v(t)))
+        return d - self.cell.setback(which, t)
 
     def distance_attempt(self, readings: dict[str, float]) -> _OracleAttempt:
         c = self.cell.config

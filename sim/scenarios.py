@@ -11,6 +11,14 @@ different sensor or a drifting one needs its own change function).
                    (sensor 2) with a 10 min time constant (≈ 12 and 6 counts).
 ``drift-step``     at t = 10 min (about execution 55) sensor 1 steps by +40 mV (≈ 8 counts):
                    it was knocked, or its bracket was re-tightened.
+``drift-fixture``  at t = 10 min sensor 1's bracket slips 15 mm back along its beam (away from
+                   the belt): a geometric change, not a voltage offset. At the reference the
+                   reading drops by about 4 counts, but the GP2D12's curve is not linear, so
+                   the change function changes shape: the stale function puts every rod
+                   15 mm too far; re-referenced by the offset alone it is right at x = 0 and
+                   wrong by up to 11 mm (x = -240) and 17 mm (x = +240) at the ends. The
+                   Rotation signal (sensor1 - sensor2) moves by the same 4 counts at yaw 0,
+                   about 2° of yaw, inside its noise band of 10.
 ``more-noise``     three times the Gaussian noise and the spike rate (a long unshielded cable,
                    no decoupling capacitor).
 ``other-sensor``   two Sharp GP2Y0A21YK instead (same range, another curve: d = 29.988 V^-1.173).
@@ -23,7 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from .cell import CellConfig
+from .cell import BracketShift, CellConfig
 from .controller import DEFAULT_CONTROLLER, ControllerConfig, MappingNames
 from .gp2d12 import GP2D12_CONFIG, GP2Y0A21_CONFIG, Drift
 
@@ -70,6 +78,14 @@ SCENARIOS: dict[str, Scenario] = {
             "learned before is off by about 8 counts.",
             cell=replace(_base, sensor1=replace(GP2D12_CONFIG, drift=Drift(step_v=0.040, step_at_s=600.0))),
             tag="drift-step"),
+        Scenario(
+            "drift-fixture", "Sensor 1's bracket slips 15 mm",
+            "At t = 10 min sensor 1's bracket slips 15 mm back along its beam (a knock on the "
+            "fixture): the reading at the reference drops by about 4 counts and, the curve "
+            "not being linear, the change function's shape changes too (re-referencing "
+            "alone leaves up to 17 mm of error at the ends of the range).",
+            cell=replace(_base, bracket_shift=BracketShift(setback_mm=15.0, at_s=600.0)),
+            tag="drift-fixture"),
         Scenario(
             "more-noise", "Three times the noise",
             "Three times the Gaussian noise and the spike rate: a long unshielded cable, no "
