@@ -20,6 +20,10 @@ Configurations (``--configs``, see :data:`CONFIGS`):
 - ablations (``ours-1reading``, ``ours-5readings``, ``ours-band5``, ``ours-first``,
   ``ours-linear``, ``ours-median``, ``paper-9readings``, ``paper-pchip``) change one thing.
 
+``--drift`` runs the drift experiment instead (issue 6; :mod:`sim.drift_experiment`):
+``python -m sim.experiment --drift --seeds 20`` (120 executions), or ``--drift --quick`` (3
+seeds, 100 executions); configuration ``ours-nopolicy`` is ours with drift policy ``none``.
+
 Printed: a table of medians and [min, max] over seeds, the paper's reported figures and the
 targets of issue 3. Written to ``--out`` (default ``experiment-results/``): PNG figures like
 the paper's Figures 5–9 (see :mod:`sim.figures`) and ``results.json`` with every number.
@@ -63,7 +67,7 @@ from .controller import (
     ServiceBrain,
     SimulatedPerson,
 )
-from .scenarios import get_scenario, scenario_names
+from .scenarios import Scenario, get_scenario, scenario_names
 
 __all__ = ["Configuration", "CONFIGS", "RunResult", "run_one", "metrics", "summarise",
            "run_experiment", "start_service", "main"]
@@ -84,6 +88,8 @@ class Configuration:
 CONFIGS: dict[str, Configuration] = {c.name: c for c in (
     Configuration("paper", "paper-faithful", PAPER_CONTROLLER),
     Configuration("ours", "our defaults", DEFAULT_CONTROLLER),
+    Configuration("ours-nopolicy", "ours, no drift policy",
+                  replace(DEFAULT_CONTROLLER, drift_policy="none")),
     Configuration("oracle", "oracle (ours' readings)", DEFAULT_CONTROLLER, oracle=True),
     Configuration("oracle-1", "oracle (1 reading)", PAPER_CONTROLLER, oracle=True),
     # ablations: one change at a time
@@ -171,12 +177,13 @@ def _sample_function(cc: ChangeCal, mapping: str, at: str, points: int = 97) -> 
 
 
 def run_one(config: Configuration, seed: int, *, n: int, url: str | None,
-            scenario: str = "paper", progress: Any = None,
+            scenario: str | Scenario = "paper", progress: Any = None,
             checkpoints: tuple[int, ...] = CHECKPOINTS, run_tag: str = "") -> RunResult:
     """``n`` executions of one configuration for one seed (the cell's seed). The mappings are
     ``Distance/<config>/s<seed>[/<scenario>][/<run_tag>]``, created fresh (a name that exists
-    already would be reused with its tuples: give a ``run_tag`` on a shared service)."""
-    sc = get_scenario(scenario)
+    already would be reused with its tuples: give a ``run_tag`` on a shared service).
+    ``scenario``: a name or a :class:`~sim.scenarios.Scenario` (e.g. one with its step moved)."""
+    sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     ctl_cfg = replace(config.controller, guidance=sc.controller.guidance)
     cell = Cell(sc.cell, seed=seed)
     wall0 = time.perf_counter()
@@ -216,7 +223,7 @@ def run_one(config: Configuration, seed: int, *, n: int, url: str | None,
             person.__exit__(None, None, None)
         if cc is not None:
             cc.close()
-    return RunResult(config.name, seed, scenario, list(ctl.records), names, setup_at, functions,
+    return RunResult(config.name, seed, sc.name, list(ctl.records), names, setup_at, functions,
                      time.perf_counter() - wall0, ctl.distance_noise_band)
 
 
@@ -435,8 +442,17 @@ def main(argv: list[str] | None = None) -> int:
         description="The paper's experiment (Deiterding & Henrich §5) in the simulated cell: "
                     "N executions x seeds, configurations side by side, against a ChangeCal "
                     "service (started here unless --url is given).")
-    p.add_argument("-n", "--executions", type=int, default=100, help="executions per run (100)")
-    p.add_argument("--seeds", type=int, default=5, help="number of seeds (5; 20 for the full measurement)")
+    p.add_argument("-n", "--executions", type=int, default=None,
+                   help="executions per run (100; --quick: 90; --drift: 120, with --quick 100)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="number of seeds (5; --quick: 3; 20 for the full measurement)")
+    p.add_argument("--drift", action="store_true",
+                   help="the drift experiment (issue 6): scenarios paper, drift-step, "
+                        "drift-warmup, drift-fixture x configurations paper, ours-nopolicy, "
+                        "ours, oracle (--configs and --scenario are ignored); see "
+                        "sim.drift_experiment")
+    p.add_argument("--quick", action="store_true",
+                   help="a quick run: 3 seeds (and fewer executions) unless given")
     p.add_argument("--seed0", type=int, default=0, help="first seed (0)")
     p.add_argument("--configs", default=",".join(DEFAULT_CONFIGS),
                    help=f"comma-separated, from: {', '.join(CONFIGS)} (default: %(default)s)")
@@ -448,6 +464,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
+    if args.executions is None:
+        # drift: the step comes at t = 10 min (about execution 60); leave room after it
+        args.executions = (100 if args.quick else 120) if args.drift else (90 if args.quick else 100)
+    if args.seeds is None:
+        args.seeds = 3 if args.quick else 5
+    if args.drift:
+        from .drift_experiment import drift_main
+
+        return drift_main(args)
 
     configs = [c.strip() for c in args.configs.split(",") if c.strip()]
     unknown = [c for c in configs if c not in CONFIGS]

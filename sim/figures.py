@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -187,4 +188,179 @@ def write_figures(runs: list[Any], summary: dict[str, Any], out: Path, *, scenar
         title=f"Rotation aligned with one motion, per execution (paper Fig. 9), scenario '{scenario}'")
     figs["comparison"] = comparison_figure(runs, out, n=n)
     figs["files"] += ["fig8_distance_success.png", "fig9_rotation_success.png", "comparison.png"]
+    return figs
+
+
+# ----------------------------------------------------------------------------- drift
+
+DRIFT_COLORS = {"paper": "tab:orange", "ours-nopolicy": "tab:purple", "ours": "tab:blue",
+                "oracle": "tab:green"}
+
+
+def _s_ref_at(refs: list[dict[str, Any]], at: str) -> float:
+    """The reference's s_ref as it stood at ``at`` (the last one recorded at or before it)."""
+    from datetime import datetime
+
+    t = datetime.fromisoformat(at).timestamp()
+    chosen = refs[0]["s_ref"]
+    for r in sorted(refs, key=lambda r: r["recorded_at"]):
+        if datetime.fromisoformat(r["recorded_at"]).timestamp() <= t + 1e-6:
+            chosen = r["s_ref"]
+    return float(chosen)
+
+
+def drift_function_figure(runs: list[Any], out: Path, *, scenario: str, seed: int,
+                          configs: tuple[str, ...] = ("paper", "ours")) -> dict[str, Any]:
+    """The Distance change function before the drift, two executions into it (stale) and at
+    the end of the run, against the true curves; in raw counts relative to the reference
+    recorded at setup, so that a re-referenced estimate (s_ref moved) shows where it stands."""
+    chosen = {r.config: r for r in runs if r.scenario == scenario and r.seed == seed
+              and r.config in configs and r.service.get("functions")}
+    if not chosen:
+        return {}
+    sc = get_scenario(scenario)
+    cell = Cell(sc.cell, seed=seed)
+    x_lo, x_hi = sc.cell.x_range
+    xs = np.linspace(x_lo, x_hi, 97)
+    origin = float(cell.true_distance_raw(np.asarray(0.0), 0.0))
+    moments = (("before", "before the drift"), ("after", "just after it (2 executions in)"),
+               ("end", "at the end of the run"))
+    fig, axes = plt.subplots(2, 3, figsize=(14.5, 8.2), squeeze=False,
+                             gridspec_kw={"height_ratios": (3, 2)})
+    data: dict[str, Any] = {"scenario": scenario, "seed": seed, "panels": []}
+    tol = sc.cell.grasp_tolerance_mm
+    for col, (key, title) in enumerate(moments):
+        ax, ax_err = axes[0][col], axes[1][col]
+        panel: dict[str, Any] = {"moment": key, "estimates": {}}
+        t_true = None
+        for cfg, r in chosen.items():
+            fn = r.service["functions"].get(key)
+            if not fn:
+                continue
+            t_true = fn["t"] if t_true is None else t_true
+            refs = r.service["distance"]["references"]
+            shift = _s_ref_at(refs, fn["at"]) - refs[0]["s_ref"] if refs else 0.0
+            s = np.asarray(fn["s"], float) + shift
+            color = DRIFT_COLORS.get(cfg)
+            ax.plot(fn["x"], s, color=color, lw=1.6,
+                    label=f"{_label(cfg)} after execution {fn['execution']} "
+                          f"({fn['tuples_used']} tuples, s_ref {shift:+.1f})")
+            kx, ks = np.asarray(fn["knots_x"], float), np.asarray(fn["knots_s"], float) + shift
+            keep = (kx >= x_lo) & (kx <= x_hi)
+            ax.plot(kx[keep], ks[keep], "o", ms=2.5, color=color, alpha=0.5)
+            # where this estimate sends the robot for a rod at x, against the truth of then
+            fx = np.asarray(fn["x"], float)
+            order = np.argsort(s)
+            true_s = cell.true_distance_raw(xs, fn["t"]) - origin
+            err = np.interp(true_s, s[order], fx[order]) - xs
+            ax_err.plot(xs, err, color=color, lw=1.6, label=_label(cfg))
+            panel["estimates"][cfg] = {**fn, "s_ref_shift": shift, "x_error": err.tolist()}
+        before_t = max(0.0, chosen[next(iter(chosen))].t_begin - 1.0)
+        true_before = cell.true_distance_raw(xs, before_t) - origin
+        ax.plot(xs, true_before, color="black", lw=2.0, ls="--" if key != "before" else "-",
+                label="true, before the drift")
+        panel["true_before"] = {"x": xs.tolist(), "s": true_before.tolist()}
+        if key != "before" and t_true is not None:
+            true_now = cell.true_distance_raw(xs, t_true) - origin
+            ax.plot(xs, true_now, color="black", lw=2.2, label=f"true at t = {t_true:.0f} s")
+            panel["true_now"] = {"x": xs.tolist(), "s": true_now.tolist(), "t": t_true}
+        ax.axhline(0, color="0.8", lw=0.8)
+        ax.axvline(0, color="0.8", lw=0.8)
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_title(f"Distance, {title}", fontsize=10)
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("s_raw − s_ref(setup) [counts]")
+        ax.legend(fontsize=6.5, loc="upper right")
+        ax.grid(alpha=0.25)
+        ax_err.axhspan(-tol, tol, color="tab:green", alpha=0.1, lw=0,
+                       label=f"grasp holds (±{tol:g} mm)")
+        ax_err.axhline(0, color="0.6", lw=0.8)
+        ax_err.set_xlim(x_lo, x_hi)
+        ax_err.set_ylim(-40, 40)
+        ax_err.set_xlabel("true x [mm]")
+        ax_err.set_ylabel("x_est − x [mm]")
+        ax_err.set_title("position error of that estimate (truth of the same time)", fontsize=9)
+        ax_err.legend(fontsize=6.5, loc="lower left")
+        ax_err.grid(alpha=0.25)
+        data["panels"].append(panel)
+    fig.suptitle(f"Scenario '{scenario}', seed {seed}: the Distance change function before and "
+                 f"after the drift (estimates shifted by their s_ref changes)", fontsize=11)
+    fig.tight_layout()
+    name = f"drift_functions_{scenario}.png"
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    data["file"] = name
+    return data
+
+
+def drift_rate_figure(runs: list[Any], out: Path, *, scenarios: list[str],
+                      before: int = 30, after: int = 40) -> dict[str, Any]:
+    """Rolling grasp rate (last 10) against executions since the drift began (0, marked),
+    median over seeds with the range of paper and ours shaded, per scenario."""
+    from .drift_experiment import ROLL, rolling_rate
+
+    fig, axes = plt.subplots(len(scenarios), 1, figsize=(10, 2.7 * len(scenarios) + 0.5),
+                             squeeze=False, sharex=True)
+    data: dict[str, Any] = {}
+    rel = np.arange(-before, after)
+    for ax, sc in zip(axes[:, 0], scenarios, strict=True):
+        data[sc] = {}
+        for cfg in ("oracle", "ours-nopolicy", "paper", "ours"):
+            mine = [r for r in runs if r.scenario == sc and r.config == cfg and r.begin is not None]
+            if not mine:
+                continue
+            rows = []
+            for r in mine:
+                rr = rolling_rate([x.grasp_without_search for x in r.records], ROLL)
+                idx = r.begin + rel
+                row = np.full(len(rel), np.nan)
+                ok = (idx >= 0) & (idx < len(rr))
+                row[ok] = rr[idx[ok]]
+                rows.append(row)
+            arr = np.array(rows)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no data
+                med = np.nanmedian(arr, axis=0)
+                lo, hi = np.nanmin(arr, axis=0), np.nanmax(arr, axis=0)
+            color = DRIFT_COLORS.get(cfg)
+            thin = cfg in ("oracle", "ours-nopolicy")
+            if not thin:
+                ax.fill_between(rel + 1, lo, hi, color=color, alpha=0.12, lw=0)
+            ax.plot(rel + 1, med, color=color, lw=1.0 if thin else 1.9,
+                    ls="--" if thin else "-", label=f"{_label(cfg)} (median of {len(mine)})")
+            data[sc][cfg] = {"median": med.tolist(), "min": lo.tolist(), "max": hi.tolist()}
+        ax.axvline(1, color="tab:red", lw=1.2, ls=":")
+        ax.text(1.5, 0.05, "drift begins" if sc != "paper" else "control (no drift)",
+                color="tab:red", fontsize=8)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_ylabel(f"rate, last {ROLL}")
+        ax.set_title(f"scenario '{sc}'", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("execution, counted from the first one after the drift began (1)")
+    fig.suptitle("Grasp without search: rolling rate around the drift (median over seeds; "
+                 "shaded: range)", fontsize=11, y=0.995)
+    fig.tight_layout(rect=(0, 0, 1, 0.965))
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=4, fontsize=7.5, frameon=False,
+               bbox_to_anchor=(0.5, 0.98))
+    fig.savefig(out / "drift_rates.png", dpi=110)
+    plt.close(fig)
+    data["file"] = "drift_rates.png"
+    return data
+
+
+def write_drift_figures(runs: list[Any], summary: dict[str, Any], out: Path, *,
+                        seed: int) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    figs: dict[str, Any] = {"files": []}
+    scenarios = list(summary)
+    for sc in scenarios:
+        if sc == "paper":
+            continue
+        f = drift_function_figure(runs, out, scenario=sc, seed=seed)
+        if f:
+            figs[f"functions_{sc}"] = f
+            figs["files"].append(f["file"])
+    figs["rates"] = drift_rate_figure(runs, out, scenarios=scenarios)
+    figs["files"].append("drift_rates.png")
     return figs

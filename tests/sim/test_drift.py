@@ -1,0 +1,185 @@
+"""Drift in the simulated cell: the bracket shift, the drift metrics, and short runs against a
+live service (the step moved early) showing what the policies do."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sim.cell import BracketShift, Cell, CellConfig
+from sim.controller import DEFAULT_CONTROLLER, PAPER_CONTROLLER, OracleBrain
+from sim.drift_experiment import (
+    begin_index,
+    drift_begin_time,
+    drift_metrics,
+    execution_of,
+    executions_until_recovery,
+    rolling_rate,
+    run_drift_one,
+    window_rate,
+)
+from sim.gp2d12 import GP2D12_CONFIG, Drift
+from sim.scenarios import get_scenario
+
+# ----------------------------------------------------------------------------- pure metrics
+
+
+def test_window_rate() -> None:
+    s = [1, 1, 0, 0, 1, 0, 1, 1]
+    assert window_rate(s, 2, 4) == pytest.approx(0.25)
+    assert window_rate(s, 6, 20) == 1.0          # fewer at the end
+    assert math.isnan(window_rate(s, None))
+    assert math.isnan(window_rate(s, 8))
+
+
+def test_executions_until_recovery() -> None:
+    ok = np.ones(30, bool)
+    assert executions_until_recovery(ok, 5, 0.95, window=10) == 0   # never dropped
+    s = ok.copy()
+    s[10:14] = False                                                # four failures after start
+    assert executions_until_recovery(s, 10, 0.95, window=10) == 4
+    # 9 of 10 is enough for a threshold of 0.9, not for 0.95
+    s2 = ok.copy()
+    s2[[10, 15]] = False
+    assert executions_until_recovery(s2, 10, 0.9, window=10) == 1
+    assert executions_until_recovery(s2, 10, 0.95, window=10) == 6
+    # no complete window after the start reaches it: None
+    s3 = ok.copy()
+    s3[20:] = False
+    assert executions_until_recovery(s3, 15, 0.95, window=10) is None
+    assert executions_until_recovery(ok, None, 0.95) is None
+    assert executions_until_recovery(ok, 25, 0.95, window=10) is None  # window does not fit
+
+
+def test_rolling_rate_and_begin_index() -> None:
+    r = rolling_rate([1, 0, 1, 1, 0], window=2)
+    assert r.tolist() == pytest.approx([1.0, 0.5, 0.5, 1.0, 0.5])
+    assert begin_index([0.0, 290.0, 599.9, 600.0, 611.0], 600.0) == 3
+    assert begin_index([0.0, 10.0], 600.0) is None
+
+
+def test_execution_of_events() -> None:
+    ends = [10.0, 20.0, 30.0]
+    assert execution_of([5.0, 10.0, 10.5, 31.0], ends) == [0, 0, 1, None]
+
+
+def test_drift_begin_times() -> None:
+    assert drift_begin_time("drift-step")[0] == 600.0
+    assert drift_begin_time("drift-fixture")[0] == 600.0
+    t, how = drift_begin_time("drift-warmup")
+    # 5 counts of the 60 mV warm-up, time constant 600 s
+    band_v = 5.0 * GP2D12_CONFIG.lsb_v
+    assert t == pytest.approx(-600.0 * math.log(1.0 - band_v / 0.060))
+    assert 300 < t < 330 and "Table 2" in how
+    assert drift_begin_time("paper")[0] == 600.0    # the control
+
+
+def test_drift_metrics_on_a_synthetic_run() -> None:
+    from sim.controller import ExecutionRecord
+    from sim.drift_experiment import DriftRun
+
+    succ = [True] * 10 + [False] * 3 + [True] * 20
+    recs = [ExecutionRecord(n=i + 1, grasp_without_search=g, aligned_in_one_motion=True,
+                            residual_yaw=1.0, t_start=10.0 * i) for i, g in enumerate(succ)]
+    events = [{"kind": "drift.detected", "execution": 5},     # before the drift: false
+              {"kind": "drift.detected", "execution": 12},    # 2 executions in
+              {"kind": "drift.escalated", "execution": 14}]
+    run = DriftRun("x", "ours", 0, recs, None, 0.0, 100.0, 10,
+                   service={"distance": {"events": events}, "rotation": {"events": []}})
+    m = drift_metrics(run, ceiling=1.0)
+    assert m["begin"] == 11
+    assert m["grasp_after"] == pytest.approx(17 / 20)
+    assert m["recovery"] == 3
+    assert m["alarms"] == 2 and m["false_alarms"] == 1 and m["escalations"] == 1
+    assert m["detection_delay"] == 1
+    assert m["yaw_rms_after"] == pytest.approx(1.0)
+    control = replace(run, drifted=False)
+    assert drift_metrics(control, 1.0)["false_alarms"] == 2
+
+
+# ----------------------------------------------------------------------------- the bracket shift
+
+
+def test_bracket_shift_changes_the_function_not_only_an_offset() -> None:
+    cfg = replace(CellConfig(), bracket_shift=BracketShift(setback_mm=15.0, at_s=100.0))
+    cell = Cell(cfg, seed=0)
+    cell.place_rod(0.0, 0.0)
+    d_before = cell.distances()[0]
+    cell.clock.advance(150.0)
+    d1, d2 = cell.distances()
+    assert d1 == pytest.approx(d_before + 15.0)
+    assert d2 == pytest.approx(d_before)               # sensor 2's bracket did not move
+    assert cell.snapshot().sensors[0].origin[0] == pytest.approx(cfg.sensor_x - 15.0)
+    x = np.linspace(-240, 240, 49)
+    before, after = cell.true_distance_function(x, 0.0), cell.true_distance_function(x, 150.0)
+    # re-referenced, the function still differs (most at the ends): a change of shape
+    assert np.max(np.abs(after - before)) > 2.0
+    assert after[24] == pytest.approx(0.0, abs=1e-9)
+    # in raw counts, the stale function is off by 15 mm of x everywhere
+    raw_after = cell.true_distance_raw(x, 150.0)
+    assert raw_after == pytest.approx(cell.true_distance_raw(x + 15.0, 0.0))
+
+
+def test_the_oracle_knows_the_shift() -> None:
+    sc = get_scenario("drift-fixture")
+    cell = Cell(replace(sc.cell, sensor1=replace(GP2D12_CONFIG, spike_probability=0.0)), seed=3)
+    brain = OracleBrain(cell)
+    cell.clock.advance(700.0)
+    cell.place_rod(120.0, 0.0)
+    reading = {"sensor1": float(np.mean([r["sensor1"] for r in cell.read_sensors(16)]))}
+    assert brain.distance_attempt(reading).x_est == pytest.approx(120.0, abs=5.0)
+
+
+def test_scenario_and_controller_policies() -> None:
+    assert PAPER_CONTROLLER.drift_policy == "none"
+    assert DEFAULT_CONTROLLER.drift_policy == "auto"
+    sc = get_scenario("drift-fixture")
+    assert sc.cell.bracket_shift.setback_mm == 15.0 and sc.tag == "drift-fixture"
+
+
+# ----------------------------------------------------------------------------- against a service
+
+
+def _early_step(at_s: float = 150.0):
+    sc = get_scenario("drift-step")
+    cell = replace(sc.cell, sensor1=replace(sc.cell.sensor1, drift=Drift(step_v=0.040, step_at_s=at_s)))
+    return replace(sc, name="drift-step-early", cell=cell, tag="drift-step-early")
+
+
+def test_ours_re_references_a_step_and_recovers_paper_does_not(live_server) -> None:
+    sc = _early_step()
+    ours = run_drift_one("ours", 2, scenario=sc, n=34, url=live_server.url)
+    paper = run_drift_one("paper", 2, scenario=sc, n=34, url=live_server.url)
+    assert ours.begin is not None and 8 <= ours.begin <= 20
+
+    d = ours.service["distance"]
+    assert d["drift_policy"] == "auto"
+    assert d["episodes"], "ours opened no drift episode"
+    ep = d["episodes"][-1]
+    assert ep["offset_s"] == pytest.approx(8.2, abs=2.5)   # +40 mV ≈ 8.2 counts
+    assert any(a["action"] == "re_referenced" for a in ep["actions"])
+    assert len(d["references"]) >= 2
+    detected = [e for e in d["events"] if e["kind"] == "drift.detected"]
+    assert detected and detected[0]["execution"] - 1 >= ours.begin  # no alarm before the step
+    m = drift_metrics(ours, ceiling=1.0)
+    assert m["detection_delay"] is not None and m["detection_delay"] <= 6
+    assert m["recovery"] is not None and m["recovery"] <= 10
+    g = [r.grasp_without_search for r in ours.records]
+    assert np.mean(g[-10:]) >= 0.9
+
+    p = paper.service["distance"]
+    assert p["drift_policy"] == "none"
+    assert len(p["references"]) == 1                      # never re-referenced
+    for e in p["episodes"]:
+        assert {a["action"] for a in e["actions"]} <= {"reported", "escalated", "resolved"}
+
+
+def test_no_drift_no_episode(live_server) -> None:
+    run = run_drift_one("ours", 4, scenario="paper", n=30, url=live_server.url)
+    for key in ("distance", "rotation"):
+        assert run.service[key]["episodes"] == []
+        assert [e for e in run.service[key]["events"] if e["kind"] == "drift.detected"] == []
+    assert len(run.service["distance"]["references"]) == 1
