@@ -128,6 +128,18 @@ export function useRoute(): string[] {
   return route;
 }
 
+/** The `?a=1&b=2` part of the hash route (e.g. `#/mappings/3/function?drift=2`). */
+export function useHashQuery(): URLSearchParams {
+  const parse = () => new URLSearchParams(window.location.hash.split("?")[1] ?? "");
+  const [query, setQuery] = useState<URLSearchParams>(parse);
+  useEffect(() => {
+    const on = () => setQuery(parse());
+    window.addEventListener("hashchange", on);
+    return () => window.removeEventListener("hashchange", on);
+  }, []);
+  return query;
+}
+
 export function go(path: string): void {
   window.location.hash = `#/${path.replace(/^\/?/, "")}`;
 }

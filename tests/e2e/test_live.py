@@ -48,11 +48,12 @@ def test_plot_updates_live_from_attempts_and_a_corrective_loop(ui, post, api) ->
     page.get_by_role("tab", name="History & success").click()
     timeline = page.get_by_test_id("timeline")
     timeline.wait_for()
-    assert timeline.locator("li.tl-item").count() == 4
+    assert timeline.locator("li.tl-item[data-attempt]").count() == 4
     page.get_by_test_id("success-plot").wait_for()
     assert page.get_by_test_id("executions").inner_text().startswith("Executions\n4")
     attempt(post, d["id"], -30.0)  # one more, while the history is open
-    page.wait_for_function("document.querySelectorAll('[data-testid=timeline] li.tl-item').length === 5")
+    page.wait_for_function(
+        "document.querySelectorAll('[data-testid=timeline] li.tl-item[data-attempt]').length === 5")
     ui.shot("03-distance-history")
 
     # Rotation: a corrective loop, live.

@@ -26,6 +26,9 @@ export type ImportResult = Schemas["TupleImportResult"];
 export type Role = Schemas["Role"];
 export type Coordinate = Schemas["Coordinate"];
 export type ServiceInfo = Schemas["ServiceInfo"];
+export type DriftEpisode = Schemas["DriftEpisodePublic"];
+export type DriftAction = Schemas["DriftAction"];
+export type ReferenceCheck = Schemas["ReferenceCheckPublic"];
 
 type Op<K extends OperationId> = operations[K];
 type PathOf<K extends OperationId> = Op<K> extends { parameters: { path: infer P } } ? P : undefined;

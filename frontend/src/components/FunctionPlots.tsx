@@ -91,26 +91,48 @@ function shadeNoise(u: uPlot, nb: number, scale: "x" | "y") {
   ctx.restore();
 }
 
-/** s = f(x): the tuples (by source, faded by age, discarded as grey crosses), the estimate, noise band and range. */
+/** `before`'s curve at the x of `fn`'s curve (linear in between; null outside it). */
+export function curveAt(before: ChangeFunction, xs: number[]): (number | null)[] {
+  const bx = before.curve.x;
+  const bs = before.curve.s;
+  let j = 0;
+  return xs.map((x) => {
+    if (!bx.length || x < bx[0] || x > bx[bx.length - 1]) return null;
+    while (j < bx.length - 2 && bx[j + 1] < x) j++;
+    while (j > 0 && bx[j] > x) j--;
+    const x0 = bx[j];
+    const x1 = bx[Math.min(j + 1, bx.length - 1)];
+    if (x1 === x0) return bs[j];
+    return bs[j] + ((bs[Math.min(j + 1, bs.length - 1)] - bs[j]) * (x - x0)) / (x1 - x0);
+  });
+}
+
+export const BEFORE_COLOUR = "#c2410c";
+
+/** s = f(x): the tuples (by source, faded by age, discarded as grey crosses), the estimate, noise band and range;
+ * with `before`, the function as it stood before a drift as a dashed curve. */
 export function ChangeFunctionPlot({
   fn,
   tuples,
   highlight,
+  before,
   height = 340,
 }: {
   fn: ChangeFunction;
   tuples: PlotTuple[];
   highlight?: number | null;
+  before?: ChangeFunction | null;
   height?: number;
 }) {
   const unit = fn.unit;
   const wrap = useRef<HTMLDivElement>(null);
-  const state = useRef({ fn, tuples, highlight });
-  state.current = { fn, tuples, highlight };
+  const beforeS = useMemo(() => (before ? curveAt(before, fn.curve.x) : fn.curve.x.map(() => null)), [before, fn]);
+  const state = useRef({ fn, tuples, highlight, beforeS });
+  state.current = { fn, tuples, highlight, beforeS };
   const [hover, setHover] = useState<{ t: PlotTuple; left: number; top: number } | null>(null);
-  const [cursor, setCursor] = useState<{ x: number; s: number } | null>(null);
+  const [cursor, setCursor] = useState<{ x: number; s: number; before: number | null } | null>(null);
 
-  const data = useMemo<uPlot.AlignedData>(() => [fn.curve.x, fn.curve.s], [fn, tuples]);
+  const data = useMemo<uPlot.AlignedData>(() => [fn.curve.x, fn.curve.s, beforeS], [fn, tuples, beforeS]);
   const sortedForDraw = useMemo(
     () => [...tuples].sort((a, b) => Number(a.shownActive) - Number(b.shownActive) || a.age - b.age),
     [tuples],
@@ -148,9 +170,11 @@ export function ChangeFunctionPlot({
       },
       y: {
         range: () => {
-          const { fn: f, tuples: ts } = state.current;
-          const inside = f.curve.s.filter((_, i) => f.curve.x[i] >= f.range_lo && f.curve.x[i] <= f.range_hi);
-          return extent(inside, [...ts.map((t) => t.s), f.noise_band * 1.5, -f.noise_band * 1.5]);
+          const { fn: f, tuples: ts, beforeS: bs } = state.current;
+          const inRange = (i: number) => f.curve.x[i] >= f.range_lo && f.curve.x[i] <= f.range_hi;
+          const inside = f.curve.s.filter((_, i) => inRange(i));
+          const old = bs.filter((v, i): v is number => v != null && inRange(i));
+          return extent([...inside, ...old], [...ts.map((t) => t.s), f.noise_band * 1.5, -f.noise_band * 1.5]);
         },
       },
     },
@@ -158,7 +182,11 @@ export function ChangeFunctionPlot({
       { ...AXIS, font: FONT, labelFont: FONT, label: `Part displaced from the reference, x (${unitSymbol(unit)})` },
       { ...AXIS, font: FONT, labelFont: FONT, label: "Signal change from the reference, s", size: 60 },
     ],
-    series: [{}, { label: "Estimate", stroke: "#1f6feb", width: 2.5, points: { show: false } }],
+    series: [
+      {},
+      { label: "Estimate", stroke: "#1f6feb", width: 2.5, points: { show: false } },
+      { label: "Before the drift", stroke: BEFORE_COLOUR, width: 2, dash: [7, 5], points: { show: false }, spanGaps: false },
+    ],
     hooks: {
       drawClear: [
         (u) => {
@@ -248,7 +276,7 @@ export function ChangeFunctionPlot({
             setCursor(null);
             return;
           }
-          if (idx != null) setCursor({ x: u.data[0][idx] as number, s: u.data[1][idx] as number });
+          if (idx != null) setCursor({ x: u.data[0][idx] as number, s: u.data[1][idx] as number, before: (u.data[2]?.[idx] as number | null) ?? null });
           let best: PlotTuple | null = null;
           let bestD = 11 * 11;
           for (const t of drawRef.current) {
@@ -276,7 +304,13 @@ export function ChangeFunctionPlot({
       <div className="plot-readout">
         {cursor ? (
           <>
-            At x = <b>{qty(cursor.x, unit)}</b> the estimate expects a signal change of <b>{sig(cursor.s)}</b>.
+            At x = <b>{qty(cursor.x, unit)}</b> the estimate expects a signal change of <b>{sig(cursor.s)}</b>
+            {before && cursor.before != null ? (
+              <>
+                ; before the drift: <b>{sig(cursor.before)}</b>
+              </>
+            ) : null}
+            .
           </>
         ) : (
           <>Point at a tuple to see where it came from.</>

@@ -1,9 +1,10 @@
 import { useMemo, useState } from "react";
 import { api, messageOf, type ApiEvent, type ChangeFunction, type Mapping, type Tuple } from "../api/client";
-import { ChangeFunctionPlot, InversePlot, provenance, type PlotTuple } from "../components/FunctionPlots";
+import { affectedBy, DRIFT_THRESHOLD, driftSize, policyInfo } from "../components/Drift";
+import { BEFORE_COLOUR, ChangeFunctionPlot, curveAt, InversePlot, provenance, type PlotTuple } from "../components/FunctionPlots";
 import { Explain, Loading, Notice, Stat, WriteButton, useShowMore } from "../components/ui";
 import { median, num, qty, sig, SOURCES, sourceInfo, unitSymbol, when } from "../format";
-import { useLiveRefresh, useNow, useResource } from "../hooks";
+import { go, useHashQuery, useLiveRefresh, useNow, useResource } from "../hooks";
 
 export function expectedError(fn: ChangeFunction | undefined): number | null {
   return fn ? median(fn.expected_error.x) : null;
@@ -33,6 +34,8 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
   const [changed, setChanged] = useState<string | null>(null);
   const [busyId, setBusyId] = useState<number | null>(null);
   const iso = at === null ? undefined : new Date(at).toISOString();
+  const query = useHashQuery();
+  const driftFilter = Number(query.get("drift")) || null;
 
   const fn = useResource((signal) => api("get_change_function", { path: { mapping_id: id }, query: { points: 240, at: iso }, signal }), [id, iso]);
   const tuples = useResource((signal) => api("list_tuples", { path: { mapping_id: id }, query: { limit: 100000 }, signal }), [id]);
@@ -53,6 +56,23 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
     else statusEvents.reload();
   }, byMapping(id));
 
+  // Drift: the open episode, else the most recent one, and the function as it stood just before
+  // the drift began (the monitor's change point, since_at; else just before it was detected:
+  // at detected_at itself the re-referencing is already in), drawn as a dashed curve.
+  const episodes = useResource((signal) => api("list_drift_episodes", { path: { mapping_id: id }, signal }), [id, mapping.drift?.id ?? null]);
+  useLiveRefresh(episodes.reload, (ev) => ev.mapping_id === id && ev.kind.startsWith("drift."));
+  const episode = mapping.drift ?? episodes.data?.[0] ?? null;
+  const filterEpisode = driftFilter == null ? null : (episodes.data?.find((e) => e.id === driftFilter) ?? null);
+  const beforeAt = episode ? new Date(new Date(episode.since_at ?? episode.detected_at).getTime() - 1).toISOString() : null;
+  const before = useResource(
+    (signal) =>
+      beforeAt && at === null
+        ? api("get_change_function", { path: { mapping_id: id }, query: { points: 240, at: beforeAt }, signal })
+        : Promise.resolve(null),
+    [id, beforeAt, at === null],
+  );
+  const beforeFn = at === null ? (before.data ?? null) : null;
+
   const plotTuples = useMemo<PlotTuple[]>(() => {
     const list = tuples.data ?? [];
     const atMs = at ?? Infinity;
@@ -64,9 +84,33 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
       .filter((t) => showDiscarded || t.shownActive);
   }, [tuples.data, statusEvents.data, at, showDiscarded]);
 
+  const keep = (t: Tuple) => !filterEpisode || affectedBy(t, filterEpisode);
   const active = plotTuples.filter((t) => t.shownActive);
   const discarded = plotTuples.filter((t) => !t.shownActive);
   const allDiscarded = (tuples.data ?? []).filter((t) => !t.active);
+  const gap = useMemo(() => {
+    if (!beforeFn || !fn.data) return null;
+    const f = fn.data;
+    const old = curveAt(beforeFn, f.curve.x);
+    // where points were learned (beyond them both curves only extrapolate), within the range
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (const t of active) {
+      if (t.x < lo) lo = t.x;
+      if (t.x > hi) hi = t.x;
+    }
+    if (!(lo < hi)) [lo, hi] = [f.range_lo, f.range_hi];
+    lo = Math.max(lo, f.range_lo);
+    hi = Math.min(hi, f.range_hi);
+    let best: { x: number; d: number } | null = null;
+    f.curve.x.forEach((x, i) => {
+      const b = old[i];
+      if (b == null || x < lo || x > hi) return;
+      const d = f.curve.s[i] - b;
+      if (!best || Math.abs(d) > Math.abs(best.d)) best = { x, d };
+    });
+    return best as { x: number; d: number } | null;
+  }, [beforeFn, fn.data, active]);
   const unit = mapping.unit;
   const err = expectedError(fn.data);
   // the first whole millisecond after the mapping existed (created_at has microseconds)
@@ -123,6 +167,12 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         />
         <Stat label="Noise band" value={`±${num(f.noise_band)}`} sub="sensor units: no change inside" />
         <Stat
+          label="Drift monitor"
+          value={<span className={mapping.drift ? "bad-text" : ""}>{mapping.drift ? "drift!" : `${num(mapping.drift_statistic)} σ`}</span>}
+          sub={mapping.drift ? `open since ${when(mapping.drift.detected_at)}` : `alarms above ${DRIFT_THRESHOLD} σ · policy ${policyInfo(mapping.drift_policy).short}`}
+          testid="drift-monitor"
+        />
+        <Stat
           label="Allowed correction"
           value={`${qty(f.range_lo, unit)} … ${qty(f.range_hi, unit)}`}
           sub={f.increasing ? "signal rises as the part moves +" : "signal falls as the part moves +"}
@@ -178,11 +228,17 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
       <div className="plots">
         <section className="card">
           <h3>What the sensor shows for a displacement</h3>
-          <ChangeFunctionPlot fn={f} tuples={plotTuples} highlight={highlight} />
+          <ChangeFunctionPlot fn={f} tuples={plotTuples} highlight={highlight} before={beforeFn} />
           <div className="legend">
             <span>
-              <span className="line" /> estimate
+              <span className="line" /> estimate{beforeFn ? " now" : ""}
             </span>
+            {beforeFn && episode && (
+              <span data-testid="before-legend" title={episode.message}>
+                <span className="line dashed" style={{ borderColor: BEFORE_COLOUR }} /> before the drift (as at {when(beforeFn.at)}
+                {episode.since_tuple_id != null ? `, before point #${episode.since_tuple_id}` : ""})
+              </span>
+            )}
             {SOURCES.map((s) => (
               <span key={s.key} title={s.help}>
                 <span className="dot" style={{ background: s.colour }} /> {s.label}
@@ -205,6 +261,23 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
               <input type="checkbox" data-nav="" checked={showDiscarded} onChange={(e) => setShowDiscarded(e.target.checked)} /> show discarded
             </label>
           </div>
+          {beforeFn && episode && (
+            <p className="drift-compare small" data-testid="drift-compare">
+              <b style={{ color: BEFORE_COLOUR }}>Drift {episode.status === "open" ? "detected" : episode.status}</b> {when(episode.detected_at)}: the
+              sensor was off by {driftSize(episode)}.{" "}
+              {gap ? (
+                <>
+                  Where points were learned, the curves now and before differ by up to {sig(gap.d)} (at x = {qty(gap.x, unit)}); the noise
+                  band is ±{num(f.noise_band)}.{" "}
+                  {Math.abs(gap.d) > 2 * f.noise_band
+                    ? "The curve itself has changed, not only its offset."
+                    : episode.actions.some((a) => a.action === "re_referenced")
+                      ? "The curve is about the same: the new reference took up the shift."
+                      : "The curve itself has hardly changed."}
+                </>
+              ) : null}
+            </p>
+          )}
         </section>
         <section className="card">
           <h3>What the robot is told for a signal</h3>
@@ -240,9 +313,23 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         </Notice>
       )}
       {actionError && <Notice kind="error">{actionError}</Notice>}
+      {driftFilter != null && (
+        <Notice kind="warn" title={`The learned points affected by drift episode #${driftFilter}`}>
+          <span data-testid="drift-filter">
+            {filterEpisode
+              ? `${filterEpisode.since_tuple_id != null ? `Learned since the drift began (point #${filterEpisode.since_tuple_id}, ${when(filterEpisode.since_at)})` : "Learned since the reference check"}, or retired and re-learned because of it: ${(tuples.data ?? []).filter(keep).length} point(s). `
+              : episodes.data
+                ? "No such drift episode on this mapping. "
+                : "Loading… "}
+          </span>
+          <button className="btn small" data-nav="" onClick={() => go(`mappings/${id}/function`)}>
+            Show all points
+          </button>
+        </Notice>
+      )}
       <TupleTable
         title={at === null ? "Learned points" : "Learned points at that moment"}
-        tuples={[...active].reverse()}
+        tuples={[...active].filter(keep).reverse()}
         unit={unit}
         onHover={setHighlight}
         onToggle={toggle}
@@ -250,10 +337,10 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         testid="tuples-active"
         empty="Nothing learned yet. The first attempts, searches or corrective loops will add points here."
       />
-      {(at === null ? allDiscarded : discarded).length > 0 && (
+      {(at === null ? allDiscarded : discarded).filter(keep).length > 0 && (
         <TupleTable
           title="Discarded (kept, not used by the estimate)"
-          tuples={[...(at === null ? allDiscarded.map((t) => ({ ...t, shownActive: false, age: 1 })) : discarded)].reverse()}
+          tuples={[...(at === null ? allDiscarded.map((t) => ({ ...t, shownActive: false, age: 1 })) : discarded)].filter(keep).reverse()}
           unit={unit}
           onHover={setHighlight}
           onToggle={toggle}
@@ -313,13 +400,17 @@ function TupleTable({
                 return (
                   <tr key={t.id} data-tuple={t.id} onMouseEnter={() => onHover(t.id)} onMouseLeave={() => onHover(null)}>
                     <td>{t.id}</td>
-                    <td>{when(t.created_at)}</td>
-                    <td>
+                    <td className="nowrap">{when(t.created_at)}</td>
+                    <td className="nowrap">
                       <span className="dot" style={{ background: src.colour }} /> {src.label}
                     </td>
                     <td className="num">{qty(t.x, unit)}</td>
                     <td className="num">{sig(t.s)}</td>
-                    <td>{provenance(t)}</td>
+                    <td>
+                      {provenance(t)}
+                      {t.note && t.source !== "seed" && <div className="muted small">{t.note}</div>}
+                      {!t.active && t.discard_reason && <div className="muted small">Discarded: {t.discard_reason}</div>}
+                    </td>
                     <td>{t.actor}</td>
                     <td className="right">
                       {t.active ? (

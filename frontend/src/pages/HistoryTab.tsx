@@ -1,5 +1,6 @@
 import { useMemo } from "react";
 import { api, type ApiEvent, type Attempt, type Loop, type Mapping } from "../api/client";
+import { DRIFT_EVENT_KINDS, DriftHistory, EventItem } from "../components/Drift";
 import { SuccessPlot } from "../components/FunctionPlots";
 import { Loading, Notice, Stat, useShowMore } from "../components/ui";
 import { pct, qty, sig, when } from "../format";
@@ -79,17 +80,33 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
         : { attempts: await api("list_attempts", { path: { mapping_id: id }, query: { limit: 1000 }, signal }), loops: [] as Loop[] },
     [id, loops],
   );
+  // drift and reference events, in the same timeline
+  const events = useResource(
+    async (signal) =>
+      (
+        await Promise.all(
+          DRIFT_EVENT_KINDS.map((kind) => api("list_mapping_events", { path: { mapping_id: id }, query: { kind, limit: 1000, newest_first: true }, signal })),
+        )
+      ).flat(),
+    [id],
+  );
   useLiveRefresh(() => {
     stats.reload();
     items.reload();
   }, byMapping(id));
+  useLiveRefresh(events.reload, (ev) => ev.mapping_id === id && DRIFT_EVENT_KINDS.includes(ev.kind));
   const [limit, more] = useShowMore(60);
 
   const timeline = useMemo(() => {
     const a = (items.data?.attempts ?? []).map((x) => ({ kind: "attempt" as const, at: x.created_at, x }));
     const l = (items.data?.loops ?? []).map((x) => ({ kind: "loop" as const, at: x.created_at, x }));
-    return [...a, ...l].sort((p, q) => (p.at < q.at ? 1 : p.at > q.at ? -1 : q.x.id - p.x.id));
-  }, [items.data]);
+    const e = (events.data ?? []).map((x) => ({ kind: "event" as const, at: x.at, x }));
+    // newest first; at the same moment, an event (e.g. the drift an attempt set off) above it
+    const rank = (k: string) => (k === "event" ? 1 : 0);
+    return [...a, ...l, ...e].sort((p, q) =>
+      p.at < q.at ? 1 : p.at > q.at ? -1 : rank(q.kind) - rank(p.kind) || q.x.id - p.x.id,
+    );
+  }, [items.data, events.data]);
 
   if (!stats.data || !items.data) return <Loading what="Loading the history" />;
   const s = stats.data;
@@ -131,6 +148,8 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
         )}
       </section>
 
+      <DriftHistory mapping={mapping} />
+
       <section className="card">
         <h3>
           Timeline <span className="count">{timeline.length}</span>
@@ -145,8 +164,10 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
           {timeline.slice(0, limit).map((it) =>
             it.kind === "attempt" ? (
               <AttemptItem key={`a${it.x.id}`} a={it.x} mapping={mapping} />
-            ) : (
+            ) : it.kind === "loop" ? (
               <LoopItem key={`l${it.x.id}`} l={it.x} unit={mapping.unit} noise={mapping.noise_band} />
+            ) : (
+              <EventItem key={`e${it.x.id}`} ev={it.x} mapping={mapping} />
             ),
           )}
         </ol>

@@ -2,6 +2,7 @@ import { useEffect, useMemo, useRef, useState, type FormEvent } from "react";
 import { api, ApiError, messageOf, type Mapping } from "../api/client";
 import { COORDINATES, num, parseNumber, unitSymbol } from "../format";
 import { go, useCan } from "../hooks";
+import { POLICIES, policyInfo } from "../components/Drift";
 import { Explain, Field, Notice, WriteButton } from "../components/ui";
 
 interface Form {
@@ -20,6 +21,10 @@ interface Form {
   check_by: string;
   confirm_positions: boolean;
   max_loop_steps: string;
+  drift_policy: string;
+  drift_window: string;
+  drift_window_age_s: string;
+  drift_half_life: string;
 }
 
 const EMPTY: Form = {
@@ -38,6 +43,10 @@ const EMPTY: Form = {
   check_by: "sensor",
   confirm_positions: false,
   max_loop_steps: "20",
+  drift_policy: "auto",
+  drift_window: "50",
+  drift_window_age_s: "0",
+  drift_half_life: "30",
 };
 
 // The paper's Table 2, as examples to start from.
@@ -83,10 +92,16 @@ function fromMapping(m: Mapping): Form {
     check_by: m.check_by,
     confirm_positions: m.confirm_positions,
     max_loop_steps: String(m.max_loop_steps),
+    drift_policy: m.drift_policy,
+    drift_window: String(m.drift_window),
+    drift_window_age_s: String(m.drift_window_age_s),
+    drift_half_life: String(m.drift_half_life),
   };
 }
 
 const NUMBER_FIELDS = ["noise_band", "range_lo", "range_hi", "initial_slope", "max_loop_steps"] as const;
+// The drift policy's parameters, sent only with the policy that uses them.
+const DRIFT_FIELDS: Record<string, (keyof Form)[]> = { window: ["drift_window", "drift_window_age_s"], forgetting: ["drift_half_life"] };
 
 function toBody(f: Form): Record<string, unknown> {
   const body: Record<string, unknown> = {
@@ -98,12 +113,17 @@ function toBody(f: Form): Record<string, unknown> {
     estimator: f.estimator,
     check_by: f.check_by,
     confirm_positions: f.confirm_positions,
+    drift_policy: f.drift_policy,
   };
   if (f.unit.trim()) body.unit = f.unit.trim();
   if (f.motion_alters_signal !== null) body.motion_alters_signal = f.motion_alters_signal;
   for (const k of NUMBER_FIELDS) {
     const v = parseNumber(f[k]);
     if (v !== undefined) body[k] = v;
+  }
+  for (const k of DRIFT_FIELDS[f.drift_policy] ?? []) {
+    const v = parseNumber(f[k] as string);
+    body[k] = v === undefined ? f[k] : v; // emptied: the service says why (each has a default otherwise)
   }
   return body;
 }
@@ -445,8 +465,68 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
         )}
       </fieldset>
 
+      <fieldset data-testid="drift-settings">
+        <legend>5 · When the sensor drifts</legend>
+        <p className="muted small fieldset-intro">
+          Sensors drift: knocked out of place, warming up, getting dirty. ChangeCal watches every learned point; when several in a row land on
+          the same side of the estimate, it warns on the mapping's page, whatever you choose here. This decides what it does about it.
+        </p>
+        <div className="grid2">
+          <Field label="What ChangeCal does about a drift" error={errors.drift_policy} testid="drift_policy" wide help={policyInfo(f.drift_policy).help}>
+            {(id, d) => (
+              <select
+                id={id}
+                name="drift_policy"
+                aria-describedby={d}
+                aria-invalid={errors.drift_policy ? true : undefined}
+                value={f.drift_policy}
+                disabled={!can}
+                data-write=""
+                onChange={(e) => set("drift_policy", e.target.value)}
+              >
+                {POLICIES.map((p) => (
+                  <option key={p.value} value={p.value}>
+                    {p.label}
+                  </option>
+                ))}
+              </select>
+            )}
+          </Field>
+          {f.drift_policy === "window" && (
+            <>
+              <Field
+                label="Newest points used"
+                error={errors.drift_window}
+                testid="drift_window"
+                help="How many of the newest learned points the estimate uses (at least 2). About as many cycles after a drift, the old points are gone. The default: 50."
+              >
+                {text("drift_window", { inputMode: "numeric", autoComplete: "off" })}
+              </Field>
+              <Field
+                label="And no older than (seconds)"
+                error={errors.drift_window_age_s}
+                testid="drift_window_age_s"
+                help="Points older than this are left out too, e.g. 28800 for one shift. 0: no age limit, only the count above."
+              >
+                {text("drift_window_age_s", numeric)}
+              </Field>
+            </>
+          )}
+          {f.drift_policy === "forgetting" && (
+            <Field
+              label="Half-life (learned points)"
+              error={errors.drift_half_life}
+              testid="drift_half_life"
+              help="A point weighs half as much once this many newer points have been learned (must be more than 0). The default: 30."
+            >
+              {text("drift_half_life", numeric)}
+            </Field>
+          )}
+        </div>
+      </fieldset>
+
       <details className="advanced" open={Boolean(errors.estimator || errors.initial_slope)}>
-        <summary>5 · How ChangeCal estimates (you can leave these)</summary>
+        <summary>6 · How ChangeCal estimates (you can leave these)</summary>
         <div className="grid2">
           <Field
             label="Curve through the learned points"

@@ -1,4 +1,5 @@
 import { api, messageOf, type ApiEvent, type Mapping } from "../api/client";
+import { DriftBanner } from "../components/Drift";
 import { Loading, Notice, Tabs, WriteButton } from "../components/ui";
 import { caseShort, caseText, coordinateLabel, num, qty, when } from "../format";
 import { go, useLiveRefresh, useResource } from "../hooks";
@@ -64,6 +65,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
         </div>
       </header>
 
+      <DriftBanner mapping={m} onChanged={mapping.reload} />
       {m.pending_steps > 0 && (
         <Notice kind="warn" title={`${m.pending_steps} step${m.pending_steps === 1 ? "" : "s"} wait${m.pending_steps === 1 ? "s" : ""} for a person`}>
           The robot is waiting. <a href="#/guidance">Answer under Guidance →</a>

@@ -77,6 +77,17 @@ export function MappingsList() {
                       <a href={`#/mappings/${m.id}`} data-nav="" onClick={(e) => e.stopPropagation()}>
                         <b>{m.name}</b>
                       </a>
+                      {m.drift && (
+                        <a
+                          href={`#/mappings/${m.id}`}
+                          className="badge drift"
+                          data-testid="drift-badge"
+                          title={m.drift.message}
+                          onClick={(e) => e.stopPropagation()}
+                        >
+                          ⚠ drift {qty(m.drift.offset_x, m.unit)}
+                        </a>
+                      )}
                       <div className="muted small">
                         {coordinateLabel(m.coordinate)} · <code>{m.signal}</code> · ±{num(m.noise_band)} · {qty(m.range_lo, m.unit)} … {qty(m.range_hi, m.unit)}
                       </div>
