@@ -76,6 +76,7 @@ __all__ = [
     "rolling_rate",
     "drift_metrics",
     "run_drift",
+    "load_drift_runs",
     "summarise_drift",
     "format_drift_tables",
     "drift_targets",
@@ -284,6 +285,22 @@ def run_drift(*, scenarios: list[str], configs: list[str], seeds: list[int], n: 
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         return list(pool.map(work, items))
+
+
+def load_drift_runs(path: str | Path) -> list[DriftRun]:
+    """The runs of a ``drift-results.json`` (to recompute the summary or the figures)."""
+    doc = json.loads(Path(path).read_text())
+    runs = []
+    for r in doc["runs"]:
+        recs = [ExecutionRecord(**{k: (math.nan if v is None and k in _NAN_FIELDS else v)
+                                   for k, v in x.items()}) for x in r["records"]]
+        names = MappingNames(**r["mappings"]) if r.get("mappings") else None
+        runs.append(DriftRun(r["scenario"], r["config"], r["seed"], recs, names, r["wall_s"],
+                             r["t_begin"], r["begin"], r.get("drifted", True), r["service"]))
+    return runs
+
+
+_NAN_FIELDS = {"x_true", "yaw_true", "sensor1", "x_est", "p_est", "residual_yaw"}
 
 
 # ----------------------------------------------------------------------------- per-run metrics

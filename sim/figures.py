@@ -251,7 +251,8 @@ def drift_function_figure(runs: list[Any], out: Path, *, scenario: str, seed: in
             # where this estimate sends the robot for a rod at x, against the truth of then
             fx = np.asarray(fn["x"], float)
             order = np.argsort(s)
-            true_s = cell.true_distance_raw(xs, fn["t"]) - origin
+            t_fn = min(fn["t"], r.t_begin - 1e-3) if key == "before" else fn["t"]
+            true_s = cell.true_distance_raw(xs, t_fn) - origin
             err = np.interp(true_s, s[order], fx[order]) - xs
             ax_err.plot(xs, err, color=color, lw=1.6, label=_label(cfg))
             panel["estimates"][cfg] = {**fn, "s_ref_shift": shift, "x_error": err.tolist()}
