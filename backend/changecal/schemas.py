@@ -249,9 +249,11 @@ class DriftEpisodePublic(BaseModel):
     source: Literal["residuals", "reference_check"] = Field(
         description="What detected it: a consistent run of residuals of learned tuples, or a "
                     "reference check.")
-    kind: Literal["offset", "shape"] = Field(
-        description="offset: the signal moved by a constant (re-referencing fixes it); shape: "
-                    "re-referencing did not explain it, the curve itself changed.")
+    kind: Literal["offset", "shift", "shape"] = Field(
+        description="offset: the signal moved by a constant (re-referencing fixes it); shift: "
+                    "the part's position moved by a constant (a fixture moved along the "
+                    "coordinate: the tuples are shifted and the reference re-recorded); shape: "
+                    "neither explained it, the curve itself changed.")
     policy: str
     detected_at: datetime
     since_tuple_id: int | None = Field(description="The first tuple learned after the drift "

@@ -473,7 +473,7 @@ class CalibrationService:
         offset_x = alarm.offset_x or md.size_in_task_units(fn, alarm.offset_s,
                                                            lo=mapping.range_lo, hi=mapping.range_hi)
         ep = m.DriftEpisode(
-            mapping_id=mapping.id, status="open", source=source, kind="offset",
+            mapping_id=mapping.id, status="open", source=source, kind=alarm.kind,
             policy=mapping.drift_policy, detected_at=at, since_tuple_id=alarm.since,
             since_at=self._since_at(session, alarm.since), direction=alarm.direction,
             statistic=alarm.statistic, residuals=alarm.count, offset_s=alarm.offset_s,
@@ -483,8 +483,8 @@ class CalibrationService:
         session.add(ep)
         session.flush()
         if mapping.drift_policy == "auto":
-            self._re_reference(session, mapping=mapping, episode=ep, offset_s=alarm.offset_s,
-                               since_id=alarm.since, at=at, actor=actor, readings=readings)
+            self._correct(session, mapping=mapping, episode=ep, alarm=alarm, fn=fn, at=at,
+                          actor=actor, readings=readings)
         else:
             what = {"none": "nothing changed (policy none, the paper's method): review the "
                             "tuples, record the reference again, or choose a drift policy",
@@ -495,7 +495,7 @@ class CalibrationService:
             self._episode_action(ep, at, "reported", what.get(mapping.drift_policy, "reported"))
             repo.bump_revision(session, mapping=mapping, at=at)
         self._event(session, at=at, actor=actor, kind="drift.detected", mapping_id=mapping.id,
-                    subject="drift", subject_id=ep.id, source=source,
+                    subject="drift", subject_id=ep.id, source=source, drift_kind=ep.kind,
                     offset_s=ep.offset_s, offset_x=ep.offset_x, unit=mapping.unit,
                     statistic=ep.statistic, residuals=ep.residuals, since_tuple_id=ep.since_tuple_id,
                     policy=ep.policy, action=ep.actions[-1]["action"],
@@ -506,9 +506,28 @@ class CalibrationService:
     def _episode_action(ep: m.DriftEpisode, at: datetime, action: str, message: str) -> None:
         ep.actions = [*ep.actions, {"at": at.isoformat(), "action": action, "message": message}]
 
+    def _correct(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
+                 alarm: md.DriftAlarm, fn: method.FittedFunction, at: datetime, actor: str,
+                 readings: dict[str, float] | None = None) -> None:
+        """``auto``'s answer to an alarm: re-reference for an offset of the signal; for a
+        shift of the position (``kind`` shift) also move the tuples from before the drift."""
+        if alarm.kind == "shift" and alarm.since is not None:
+            shift = -alarm.offset_x                 # the part now reads as if it stood here
+            offset_s = float(fn.forward(shift))     # the signal at the reference moved by f(Δ)
+            if episode.alarms == 1:
+                episode.kind = "shift"
+            self._re_reference(session, mapping=mapping, episode=episode, offset_s=offset_s,
+                               since_id=alarm.since, at=at, actor=actor, readings=readings,
+                               x_shift=shift)
+        else:
+            self._re_reference(session, mapping=mapping, episode=episode,
+                               offset_s=alarm.offset_s, since_id=alarm.since, at=at,
+                               actor=actor, readings=readings)
+
     def _re_reference(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                       offset_s: float, since_id: int | None, at: datetime, actor: str,
-                      readings: dict[str, float] | None = None) -> None:
+                      readings: dict[str, float] | None = None,
+                      x_shift: float | None = None) -> None:
         """A pure offset of the signal: move s_ref by it (a new reference, same position), and
         re-learn the tuples learned under the old reference since the drift began with the
         offset taken out (the originals are retired with the reason, not deleted)."""
@@ -541,6 +560,25 @@ class CalibrationService:
                                        note=f"re-referenced copy of #{row.id} (drift episode "
                                             f"{episode.id})")
                 moved.append(copy)
+        shifted = 0
+        if x_shift is not None and since_id is not None:
+            # a fixture moved by Δ along the coordinate: a tuple (x, s) from before the drift
+            # is (x − Δ, s − f(Δ)) now, relative to the new reference
+            for row in repo.active_tuples_before(session, mapping_id=mapping.id,
+                                                 before_id=since_id):
+                row.active = False
+                row.discard_reason = (f"the fixture moved {x_shift:+.4g} {mapping.unit} (drift "
+                                      f"episode {episode.id}); re-learned shifted")
+                session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False,
+                                                reason=row.discard_reason, actor=actor))
+                x_new = row.x - x_shift
+                if mapping.range_lo <= x_new <= mapping.range_hi:
+                    self._add_tuple(session, mapping=mapping, x=x_new, s=row.s - offset_s,
+                                    source=row.source, at=at, actor=actor,
+                                    attempt_id=row.attempt_id, loop_id=row.loop_id,
+                                    note=f"shifted copy of #{row.id}: x {-x_shift:+.4g}, s "
+                                         f"{-offset_s:+.4g} (drift episode {episode.id})")
+                    shifted += 1
         episode.reference_after_id = new.id
         session.flush()
         repo.bump_tuples_epoch(session, mapping=mapping)
@@ -548,7 +586,10 @@ class CalibrationService:
         self._episode_action(
             episode, at, "re_referenced",
             f"re-referenced: s_ref {old.s_ref:.4g} → {new.s_ref:.4g} ({offset_s:+.4g}); "
-            f"{len(moved)} tuple(s) learned since the drift re-learned with s {-offset_s:+.4g}")
+            f"{len(moved)} tuple(s) learned since the drift re-learned with s {-offset_s:+.4g}"
+            + (f"; the fixture moved {x_shift:+.4g} {mapping.unit}: {shifted} tuple(s) from "
+               f"before the drift re-learned shifted by {-x_shift:+.4g} {mapping.unit}"
+               if x_shift is not None else ""))
         self._event(session, at=at, actor=actor, kind="reference.recorded",
                     mapping_id=mapping.id, subject="reference", subject_id=new.id,
                     position=new.position, s_ref=new.s_ref, drift_episode_id=episode.id)
@@ -564,8 +605,8 @@ class CalibrationService:
         episode.offset_s += alarm.offset_s
         episode.offset_x += alarm.offset_x
         if mapping.drift_policy == "auto":
-            self._re_reference(session, mapping=mapping, episode=episode, offset_s=alarm.offset_s,
-                               since_id=alarm.since, at=at, actor=actor)
+            self._correct(session, mapping=mapping, episode=episode, alarm=alarm, fn=fn, at=at,
+                          actor=actor)
             if episode.old_before is None and episode.since_tuple_id is not None:
                 episode.kind = "shape"
                 episode.old_before = episode.since_tuple_id

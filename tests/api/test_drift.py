@@ -209,3 +209,34 @@ def test_rotation_loops_without_drift_raise_no_alarm(client):
     for _ in range(20):
         loop(rng.uniform(-9, 9), 0.0)
     assert episodes(client, m) == []
+
+
+def test_a_fixture_shift_moves_the_tuples_and_the_reference(client):
+    """The sensor's bracket slipped 15 mm: every reading is the old one for x + 15. The
+    position residuals agree (−15 mm), so the tuples from before are shifted, not relearned."""
+    m = make_distance(client)
+    learn(client, m, 25)
+    rng = random.Random(4)
+    for _ in range(10):
+        x_true = rng.uniform(-180, 180)
+        a = post(client, f"/mappings/{m['id']}/attempts",
+                 {"readings": {"sensor1": distance_signal(x_true + 15.0)}})
+        if abs(a["x_est"] - x_true) <= TOLERANCE:
+            post(client, f"/attempts/{a['id']}/check", {"right": True})
+        else:
+            post(client, f"/attempts/{a['id']}/check", {"right": False, "guidance": "search"})
+            post(client, f"/attempts/{a['id']}/position", {"position": 100.0 + x_true})
+    eps = episodes(client, m)
+    assert len(eps) == 1 and eps[0]["kind"] == "shift", eps
+    assert eps[0]["offset_x"] == pytest.approx(-15.0, abs=5.0)
+    assert "the fixture moved" in eps[0]["actions"][0]["message"]
+    shifted = [t for t in client.get(f"{API}/mappings/{m['id']}/tuples").json()
+               if t["note"].startswith("shifted copy of")]
+    assert len(shifted) >= 20
+    # the new reference is where the sensor now reads the part at x = 0
+    ref = mapping_now(client, m)["reference"]
+    assert ref["s_ref"] == pytest.approx(distance_signal(15.0), abs=8.0)   # f_est(Δ), not f(15)
+    for x_true in (-150.0, -60.0, 30.0, 120.0):
+        est = post(client, f"/mappings/{m['id']}/estimate",
+                   {"readings": {"sensor1": distance_signal(x_true + 15.0)}})
+        assert est["x_est"] == pytest.approx(x_true, abs=TOLERANCE)

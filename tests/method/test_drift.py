@@ -142,3 +142,14 @@ def test_residual_of_a_point_on_the_function_is_small():
     assert abs(r.z) < 0.5
     shifted = residual(fn, 90.0, float(fn.forward(90.0)) + 12.0, noise_band=2.0, lo=-240, hi=240)
     assert shifted.s_residual == pytest.approx(12.0) and abs(shifted.z) > 3
+
+
+def test_classify_tells_a_signal_offset_from_a_position_shift():
+    from changecal.method.drift import classify
+
+    slopes = np.array([-1.2, -0.8, -0.5, -0.35])          # a GP2D12-like curve flattens
+    offset_s = tuple([8.0 + e for e in (0.1, -0.2, 0.15, 0.0)])
+    assert classify(offset_s, tuple(np.array(offset_s) / slopes)) == "offset"
+    shift_x = tuple([-15.0 + e for e in (0.5, -0.4, 0.2, 0.0)])
+    assert classify(tuple(-np.array(shift_x) * slopes), shift_x) == "shift"
+    assert classify((1.0, 2.0), (3.0, 4.0)) == "offset"   # too few to tell

@@ -36,6 +36,7 @@ __all__ = [
     "Monitor",
     "MonitorConfig",
     "Residual",
+    "classify",
     "monitor_step",
     "offset_estimate",
     "policy_weights",
@@ -152,7 +153,8 @@ class DriftAlarm:
     ``direction`` +1 when measured x lies above the estimate; ``since`` the caller's id of the
     first residual of the run; ``offset_s`` the median signal residual of the run's informative
     residuals (a pure offset of the signal is exactly this), ``offset_x`` the same in task units;
-    ``count`` residuals in the run; ``statistic`` the sum that crossed ``h``.
+    ``count`` residuals in the run; ``statistic`` the sum that crossed ``h``; ``kind`` which
+    of the two is constant over the run (:func:`classify`).
     """
 
     direction: int
@@ -161,6 +163,28 @@ class DriftAlarm:
     offset_x: float
     count: int
     statistic: float
+    kind: str = "offset"
+
+
+def _relative_spread(values: tuple[float, ...]) -> float:
+    arr = np.asarray(values, dtype=float)
+    med = float(np.median(arr))
+    mad = float(np.median(np.abs(arr - med)))
+    return mad / max(abs(med), 1e-12)
+
+
+def classify(s_residuals: tuple[float, ...], x_residuals: tuple[float, ...]) -> str:
+    """``offset`` or ``shift``: which residual is constant over an alarm's run.
+
+    A step or a warm-up of the sensor moves the *signal* by a constant: the signal residuals
+    agree while the position residuals vary with the slope (δ / f'(x)). A fixture that moved
+    along the coordinate moves the *position* by a constant: the position residuals agree
+    while the signal residuals vary with the slope. The one with the smaller relative spread
+    (median absolute deviation / |median|) wins; with fewer than 3 residuals, ``offset``.
+    """
+    if len(s_residuals) < 3 or len(x_residuals) != len(s_residuals):
+        return "offset"
+    return "shift" if _relative_spread(x_residuals) < _relative_spread(s_residuals) else "offset"
 
 
 def _advance(side: Side, z: float, r: Residual, ident: int, k: float) -> Side:
@@ -193,7 +217,8 @@ def monitor_step(monitor: Monitor, r: Residual, ident: int,
             offset_x = offset_estimate(side.x_residuals)
             alarm = DriftAlarm(direction=direction, since=side.since, offset_s=offset_s,
                                offset_x=offset_x, count=side.count,
-                               statistic=round(side.g, 6))
+                               statistic=round(side.g, 6),
+                               kind=classify(side.s_residuals, side.x_residuals))
             return Monitor(n=n, quiet=0), alarm
     return replace(monitor, up=up, down=down, n=n, quiet=monitor.quiet + 1), None
 

@@ -886,10 +886,10 @@ export interface components {
             id: number;
             /**
              * Kind
-             * @description offset: the signal moved by a constant (re-referencing fixes it); shape: re-referencing did not explain it, the curve itself changed.
+             * @description offset: the signal moved by a constant (re-referencing fixes it); shift: the part's position moved by a constant (a fixture moved along the coordinate: the tuples are shifted and the reference re-recorded); shape: neither explained it, the curve itself changed.
              * @enum {string}
              */
-            kind: "offset" | "shape";
+            kind: "offset" | "shift" | "shape";
             /** Mapping Id */
             mapping_id: number;
             /** Message */
