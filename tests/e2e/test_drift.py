@@ -8,7 +8,9 @@ is knocked (+12 counts) for 8 more, like tests/api/test_drift.py.
 
 from __future__ import annotations
 
+import os
 import random
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -25,7 +27,10 @@ from tests.e2e.cell import P_REF, S_REF, distance_signal
 from tests.e2e.conftest import ROOT, Browser
 from tests.e2e.test_access import ENABLED_UNMARKED, WRITE_CONTROLS
 
-DOC_SHOTS = ROOT / "docs" / "screenshots"
+# Screenshots go to docs/screenshots/ only when asked (CHANGECAL_DOC_SHOTS=1), so that a test
+# run never changes tracked files; otherwise to a temporary directory.
+DOC_SHOTS = (ROOT / "docs" / "screenshots" if os.environ.get("CHANGECAL_DOC_SHOTS") == "1"
+             else Path(tempfile.gettempdir()) / "changecal-shots")
 TOLERANCE = 5.0  # mm: the grasp holds when the estimate is this close
 
 
@@ -116,7 +121,7 @@ def signed_in(browser, secured, request) -> Iterator[Callable[[str], Browser]]:
 
 
 def doc_shot(target, name: str) -> Path:
-    """A screenshot for the documentation (docs/screenshots/), of a page or of one element."""
+    """A screenshot of a page or of one element (for the documentation: see DOC_SHOTS)."""
     DOC_SHOTS.mkdir(parents=True, exist_ok=True)
     path = DOC_SHOTS / name
     target.screenshot(path=str(path))
