@@ -62,6 +62,25 @@ def app_server(app_settings: Settings) -> Iterator[LiveServer]:
         yield server
 
 
+@pytest.fixture
+def secured(app_settings: Settings) -> Iterator[tuple[LiveServer, dict[str, str]]]:
+    """A service that requires tokens (so a viewer and an operator differ), with a viewer and
+    an operator token made before it starts."""
+    from changecal.db import Database
+    from changecal.events import Notifier
+    from changecal.schemas import Role, TokenCreate
+    from changecal.service import CalibrationService
+
+    s = app_settings.model_copy(update={"auth": "required"})
+    db = Database.connect(s.database_url)
+    svc = CalibrationService(db, s, Notifier())
+    tokens = {r: svc.create_token(TokenCreate(name=f"{r}-1", role=Role(r)), actor="test").token
+              for r in ("viewer", "operator")}
+    db.dispose()
+    with LiveServer(s) as server:
+        yield server, tokens
+
+
 @pytest.fixture(scope="session")
 def browser():
     chromium = find_chromium()

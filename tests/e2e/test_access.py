@@ -3,16 +3,8 @@ And the layout on a tablet."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import httpx
-import pytest
 
-from changecal.config import Settings
-from changecal.db import Database
-from changecal.events import Notifier
-from changecal.schemas import Role, TokenCreate
-from changecal.service import CalibrationService
 from tests.conftest import LiveServer
 from tests.e2e.cell import P_REF, attempt, corrective_loop, distance_signal, table2
 from tests.e2e.conftest import TABLET, Browser
@@ -25,18 +17,6 @@ ENABLED_UNMARKED = """() => [...document.querySelectorAll('button, input, select
 WRITE_CONTROLS = """() => [...document.querySelectorAll('[data-write]')]
     .map(e => ({html: e.outerHTML.slice(0, 100), disabled: e.disabled}))"""
 
-
-@pytest.fixture
-def secured(app_settings: Settings) -> Iterator[tuple[LiveServer, dict[str, str]]]:
-    """A second service that requires tokens; the tokens exist before it starts."""
-    s = app_settings.model_copy(update={"auth": "required"})
-    db = Database.connect(s.database_url)
-    svc = CalibrationService(db, s, Notifier())
-    tokens = {r: svc.create_token(TokenCreate(name=f"{r}-1", role=Role(r)), actor="test").token
-              for r in ("viewer", "operator")}
-    db.dispose()
-    with LiveServer(s) as server:
-        yield server, tokens
 
 
 def populate(base: str, token: str) -> tuple[dict, dict]:

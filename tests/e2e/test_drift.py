@@ -17,12 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from changecal.config import Settings
-from changecal.db import Database
-from changecal.events import Notifier
-from changecal.schemas import Role, TokenCreate
-from changecal.service import CalibrationService
-from tests.conftest import TABLE2_DISTANCE, LiveServer
+from tests.conftest import TABLE2_DISTANCE
 from tests.e2e.cell import P_REF, S_REF, distance_signal
 from tests.e2e.conftest import ROOT, Browser
 from tests.e2e.test_access import ENABLED_UNMARKED, WRITE_CONTROLS
@@ -33,18 +28,6 @@ DOC_SHOTS = (ROOT / "docs" / "screenshots" if os.environ.get("CHANGECAL_DOC_SHOT
              else Path(tempfile.gettempdir()) / "changecal-shots")
 TOLERANCE = 5.0  # mm: the grasp holds when the estimate is this close
 
-
-@pytest.fixture
-def secured(app_settings: Settings) -> Iterator[tuple[LiveServer, dict[str, str]]]:
-    """A service that requires tokens (so operator and viewer differ); tokens made before it starts."""
-    s = app_settings.model_copy(update={"auth": "required"})
-    db = Database.connect(s.database_url)
-    svc = CalibrationService(db, s, Notifier())
-    tokens = {r: svc.create_token(TokenCreate(name=f"{r}-drift", role=Role(r)), actor="test").token
-              for r in ("viewer", "operator")}
-    db.dispose()
-    with LiveServer(s) as server:
-        yield server, tokens
 
 
 class Cell:
