@@ -71,6 +71,8 @@ __all__ = [
     # results
     "Mapping",
     "Reference",
+    "DriftEpisode",
+    "ReferenceCheck",
     "Estimate",
     "AttemptInfo",
     "GuidanceStep",
@@ -234,6 +236,60 @@ def _build(cls: type[T], data: _MappingABC[str, Any], **convert: Any) -> T:
 
 
 @dataclass(frozen=True)
+class DriftEpisode:
+    """A detected drift of a mapping: when, how large, what was done (see ``message``)."""
+
+    id: int
+    mapping_id: int
+    status: str
+    source: str
+    kind: str
+    policy: str
+    message: str
+    offset_s: float
+    offset_x: float
+    unit: str
+    detected_at: datetime | None = None
+    since_tuple_id: int | None = None
+    since_at: datetime | None = None
+    direction: int = 0
+    statistic: float = 0.0
+    residuals: int = 0
+    alarms: int = 1
+    actions: tuple[dict[str, Any], ...] = ()
+    reference_before_id: int | None = None
+    reference_after_id: int | None = None
+    resolved_at: datetime | None = None
+    resolution: str | None = None
+
+    @property
+    def open(self) -> bool:
+        return self.status == "open"
+
+    @classmethod
+    def from_json(cls, data: _MappingABC[str, Any]) -> DriftEpisode:
+        return _build(cls, data)
+
+
+@dataclass(frozen=True)
+class ReferenceCheck:
+    """The answer to a reference check: the offset from ``s_ref`` and what followed."""
+
+    mapping_id: int
+    s_raw: float
+    s_ref: float
+    offset: float
+    offset_x: float
+    within_noise_band: bool
+    re_referenced: bool
+    episode: DriftEpisode | None = None
+
+    @classmethod
+    def from_json(cls, data: _MappingABC[str, Any]) -> ReferenceCheck:
+        return _build(cls, data, episode=DriftEpisode.from_json)
+
+
+@dataclass(frozen=True)
 class Reference:
     """The reference: position ``p_ref`` and the readings there (``s_ref`` from the signal)."""
 
@@ -269,6 +325,12 @@ class Mapping:
     check_by: str = "sensor"
     confirm_positions: bool = False
     max_loop_steps: int = 20
+    drift_policy: str = "auto"
+    drift_window: int = 50
+    drift_window_age_s: float = 0.0
+    drift_half_life: float = 30.0
+    drift: DriftEpisode | None = None
+    drift_statistic: float = 0.0
     reference: Reference | None = None
     revision: int = 0
     active_tuples: int = 0
@@ -287,7 +349,8 @@ class Mapping:
 
     @classmethod
     def from_json(cls, data: _MappingABC[str, Any]) -> Mapping:
-        return _build(cls, data, reference=lambda r: _build(Reference, r))
+        return _build(cls, data, reference=lambda r: _build(Reference, r),
+                      drift=DriftEpisode.from_json)
 
 
 @dataclass(frozen=True)
@@ -987,6 +1050,23 @@ class ChangeCal:
         body = {"position": _num(position), "readings": _readings(readings), "note": note}
         return self._remember(self._on_mapping(mapping, lambda mid: Mapping.from_json(
             self._request("POST", f"/mappings/{mid}/reference", json=body))))
+
+    def check_reference(self, mapping: MappingRef, readings: Readings) -> ReferenceCheck:
+        """Readings taken with the part at the reference: is the sensor still at ``s_ref``?
+        An offset beyond the noise band is drift (re-referenced under the ``auto`` policy)."""
+        return ReferenceCheck.from_json(self._on_mapping(mapping, lambda mid: self._request(
+            "POST", f"/mappings/{mid}/reference/check", json={"readings": dict(readings)})))
+
+    def drift_episodes(self, mapping: MappingRef) -> list[DriftEpisode]:
+        """Every detected drift of the mapping, newest first."""
+        data = self._on_mapping(mapping, lambda mid: self._request("GET", f"/mappings/{mid}/drift"))
+        return [DriftEpisode.from_json(d) for d in data]
+
+    def dismiss_drift(self, episode: DriftEpisode | int, reason: str = "") -> DriftEpisode:
+        """Close an open drift episode (an operator's token); the monitor starts afresh."""
+        eid = episode.id if isinstance(episode, DriftEpisode) else int(episode)
+        return DriftEpisode.from_json(
+            self._request("POST", f"/drift/{eid}/dismiss", json={"reason": reason}))
 
     def references(self, mapping: MappingRef) -> list[Reference]:
         data = self._on_mapping(mapping,

@@ -442,3 +442,28 @@ def test_client_basics(live_server):
             m.name = "x"  # type: ignore[misc]
         assert "cannot assign" in str(frozen.value)
     assert cc._http.is_closed
+
+
+def test_drift_through_the_sdk(cc):
+    """A reference check finds an offset: the SDK sees the episode on the mapping, in the
+    list, and dismisses it; the fields of the policy come back."""
+    dist, _ = setup_cell(cc)
+    assert (dist.drift_policy, dist.drift, dist.drift_statistic) == ("auto", None, 0.0)
+    ok = cc.check_reference("Distance", {"sensor1": sensor1(0.0)})
+    assert ok.within_noise_band and ok.episode is None and ok.offset == pytest.approx(0.0)
+    check = cc.check_reference("Distance", {"sensor1": sensor1(0.0) + 30.0})
+    assert not check.within_noise_band and check.re_referenced
+    assert check.episode is not None and check.episode.open
+    assert check.episode.source == "reference_check"
+    dist = cc.mapping("Distance")
+    assert dist.drift is not None and dist.drift.id == check.episode.id
+    assert dist.s_ref == pytest.approx(sensor1(0.0) + 30.0)
+    episodes = cc.drift_episodes(dist)
+    assert [e.id for e in episodes] == [check.episode.id]
+    closed = cc.dismiss_drift(episodes[0], "sensor cleaned")
+    assert closed.status == "dismissed" and closed.resolution == "sensor cleaned"
+    assert cc.mapping("Distance").drift is None
+    with pytest.raises(ConflictError):
+        cc.dismiss_drift(closed.id)
+    changed = cc.update_mapping(dist, drift_policy="window", drift_window=20)
+    assert (changed.drift_policy, changed.drift_window) == ("window", 20)
