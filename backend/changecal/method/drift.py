@@ -180,11 +180,15 @@ def classify(s_residuals: tuple[float, ...], x_residuals: tuple[float, ...]) -> 
     agree while the position residuals vary with the slope (δ / f'(x)). A fixture that moved
     along the coordinate moves the *position* by a constant: the position residuals agree
     while the signal residuals vary with the slope. The one with the smaller relative spread
-    (median absolute deviation / |median|) wins; with fewer than 3 residuals, ``offset``.
+    (median absolute deviation / |median|) wins if it is below half the other's; otherwise,
+    and with fewer than 3 residuals, ``offset``.
     """
     if len(s_residuals) < 3 or len(x_residuals) != len(s_residuals):
         return "offset"
-    return "shift" if _relative_spread(x_residuals) < _relative_spread(s_residuals) else "offset"
+    # an offset unless the position residuals agree clearly better (moving every tuple for a
+    # misread step does more harm than re-referencing for a misread shift)
+    return ("shift" if _relative_spread(x_residuals) < 0.5 * _relative_spread(s_residuals)
+            else "offset")
 
 
 def _advance(side: Side, z: float, r: Residual, ident: int, k: float) -> Side:
