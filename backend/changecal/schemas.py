@@ -236,8 +236,7 @@ class ReferencePublic(BaseModel):
 
 class DriftAction(BaseModel):
     at: datetime
-    action: str = Field(description="re_referenced, down_weighted, shared, reported, resolved, "
-                        "dismissed")
+    action: str = Field(description="re_referenced, down_weighted, retired, reported, dismissed")
     message: str
 
 
@@ -247,10 +246,9 @@ class DriftEpisodePublic(BaseModel):
     id: int
     mapping_id: int
     status: Literal["open", "resolved", "dismissed"]
-    source: Literal["residuals", "reference_check", "shared_channel"] = Field(
-        description="What detected it: a consistent run of residuals of learned tuples, a "
-                    "reference check, or an offset of a channel found on another mapping of "
-                    "the same task frame (whose signal is that channel alone).")
+    source: Literal["residuals", "reference_check"] = Field(
+        description="What detected it: a consistent run of residuals of learned tuples, or a "
+                    "reference check.")
     kind: Literal["offset", "shift", "shape"] = Field(
         description="offset: the signal moved by a constant (re-referencing fixes it); shift: "
                     "the part's position moved by a constant (a fixture moved along the "

@@ -522,67 +522,6 @@ class CalibrationService:
             self._re_reference(session, mapping=mapping, episode=episode,
                                offset_s=alarm.offset_s, since_id=alarm.since, at=at,
                                actor=actor, readings=readings)
-            self._share_channel_offset(session, mapping=mapping, episode=episode,
-                                       offset_s=alarm.offset_s, at=at, actor=actor)
-
-    def _share_channel_offset(self, session: Session, *, mapping: m.Mapping,
-                              episode: m.DriftEpisode, offset_s: float, at: datetime,
-                              actor: str) -> None:
-        """An offset found on a mapping whose signal is one channel (``a·ch + b``) is that
-        channel's offset ``δ/a``. Other ``auto`` mappings of the same task frame that read the
-        channel are re-referenced by their share of it (``c·δ/a``): a corrective-loop mapping
-        cannot see an offset in its own tuples (its loops align on the shifted signal)."""
-        expr = _expression(mapping.signal)
-        if len(expr.terms) != 1 or episode.kind != "offset":
-            return
-        channel, a = expr.terms[0]
-        channel_offset = offset_s / a
-        for other in repo.list_mappings(session):
-            if (other.id == mapping.id or other.task_frame != mapping.task_frame
-                    or other.drift_policy != "auto" or other.s_ref is None):
-                continue
-            coefficient = dict(_expression(other.signal).terms).get(channel)
-            if not coefficient:
-                continue
-            share = coefficient * channel_offset
-            if abs(share) < 1e-9:
-                continue
-            fn = self._fitted(session, other)
-            alarm = md.DriftAlarm(direction=0, since=None, offset_s=share,
-                                  offset_x=md.size_in_task_units(fn, share, lo=other.range_lo,
-                                                                 hi=other.range_hi),
-                                  count=0, statistic=0.0)
-            open_ep = repo.open_drift_episode(session, mapping_id=other.id)
-            ep = open_ep or m.DriftEpisode(
-                mapping_id=other.id, status="open", source="shared_channel", kind="offset",
-                policy=other.drift_policy, detected_at=at, since_tuple_id=None, since_at=None,
-                direction=0, statistic=0.0, residuals=0, offset_s=share,
-                offset_x=alarm.offset_x, alarms=1, actions=[],
-                reference_before_id=other.reference_id, actor=actor)
-            if open_ep is None:
-                session.add(ep)
-                session.flush()
-            else:
-                ep.alarms += 1
-                ep.offset_s += share
-            self._re_reference(session, mapping=other, episode=ep, offset_s=share, since_id=None,
-                               at=at, actor=actor)
-            self._episode_action(
-                ep, at, "shared",
-                f"channel '{channel}' drifted by {channel_offset:+.4g} (found on mapping "
-                f"'{mapping.name}', drift episode {episode.id}); this signal moved by "
-                f"{share:+.4g}")
-            other.drift_monitor = md.Monitor().to_dict()
-            self._episode_action(episode, at, "shared",
-                                 f"mapping '{other.name}' reads '{channel}' too: re-referenced "
-                                 f"by {share:+.4g}")
-            self._event(session, at=at, actor=actor, kind="drift.detected",
-                        mapping_id=other.id, subject="drift", subject_id=ep.id,
-                        source="shared_channel", drift_kind="offset", offset_s=share,
-                        offset_x=alarm.offset_x, unit=other.unit, statistic=0.0, residuals=0,
-                        since_tuple_id=None, policy=other.drift_policy, action="re_referenced",
-                        message=ep.actions[-1]["message"], channel=channel,
-                        found_on_mapping_id=mapping.id, found_in_episode_id=episode.id)
 
     def _re_reference(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                       offset_s: float, since_id: int | None, at: datetime, actor: str,
@@ -728,9 +667,6 @@ class CalibrationService:
             "reference_check": f"Drift detected by a reference check: the sensor reads "
                                f"{ep.offset_s:+.3g} away from the reference "
                                f"({ep.offset_x:+.3g} {unit})",
-            "shared_channel": f"Drift of a channel this mapping reads, found on another "
-                              f"mapping: the signal moved by {ep.offset_s:+.3g} "
-                              f"({ep.offset_x:+.3g} {unit} at the reference)",
         }[ep.source]
         def sentence(text: str) -> str:
             return text[:1].upper() + text[1:].rstrip(".") + "."
@@ -826,8 +762,6 @@ class CalibrationService:
                 re_referenced = mapping.drift_policy == "auto"
                 if re_referenced:
                     mapping.drift_monitor = md.Monitor().to_dict()
-                    self._share_channel_offset(session, mapping=mapping, episode=ep,
-                                               offset_s=offset, at=now, actor=actor)
                 episode = self._episode_public(ep, mapping.unit)
             return sc.ReferenceCheckPublic(
                 mapping_id=mapping.id, s_raw=s_raw, s_ref=s_ref, offset=offset, offset_x=offset_x,

@@ -240,27 +240,3 @@ def test_a_fixture_shift_moves_the_tuples_and_the_reference(client):
         est = post(client, f"/mappings/{m['id']}/estimate",
                    {"readings": {"sensor1": distance_signal(x_true + 15.0)}})
         assert est["x_est"] == pytest.approx(x_true, abs=TOLERANCE)
-
-
-def test_an_offset_of_a_channel_re_references_the_other_mappings_that_read_it(client):
-    """Distance reads sensor1 alone; Rotation reads sensor1 - sensor2. A step of sensor1
-    found by Distance moves Rotation's reference too (its loops could not see it)."""
-    d = make_distance(client)
-    rot = post(client, "/mappings", TABLE2_ROTATION)
-    rot = post(client, f"/mappings/{rot['id']}/reference",
-               {"position": 0.0, "readings": {"sensor1": 300.0, "sensor2": 300.0}})
-    other_frame = post(client, "/mappings", {**TABLE2_ROTATION, "name": "elsewhere",
-                                             "task_frame": "fixture 2"})
-    other_frame = post(client, f"/mappings/{other_frame['id']}/reference",
-                       {"position": 0.0, "readings": {"sensor1": 300.0, "sensor2": 300.0}})
-    learn(client, d, 25)
-    learn(client, d, 8, offset=12.0, seed=1)
-    ep = episodes(client, d)[0]
-    assert ep["kind"] == "offset"
-    shared = episodes(client, rot)
-    assert len(shared) == 1 and shared[0]["source"] == "shared_channel"
-    assert shared[0]["offset_s"] == pytest.approx(ep["offset_s"])
-    assert "channel 'sensor1'" in shared[0]["message"].lower()
-    assert mapping_now(client, rot)["reference"]["s_ref"] == pytest.approx(ep["offset_s"])
-    assert any(a["action"] == "shared" for a in episodes(client, d)[0]["actions"])
-    assert episodes(client, other_frame) == []           # another task frame: not touched

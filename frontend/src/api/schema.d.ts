@@ -852,7 +852,7 @@ export interface components {
         DriftAction: {
             /**
              * Action
-             * @description re_referenced, down_weighted, shared, reported, resolved, dismissed
+             * @description re_referenced, down_weighted, retired, reported, dismissed
              */
             action: string;
             /**
@@ -928,10 +928,10 @@ export interface components {
             since_tuple_id: number | null;
             /**
              * Source
-             * @description What detected it: a consistent run of residuals of learned tuples, a reference check, or an offset of a channel found on another mapping of the same task frame (whose signal is that channel alone).
+             * @description What detected it: a consistent run of residuals of learned tuples, or a reference check.
              * @enum {string}
              */
-            source: "residuals" | "reference_check" | "shared_channel";
+            source: "residuals" | "reference_check";
             /**
              * Statistic
              * @description The CUSUM sum that crossed the threshold, in σ.

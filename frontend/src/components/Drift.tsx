@@ -74,9 +74,7 @@ export function affectedLink(mappingId: number, ep: DriftEpisode): string {
 }
 
 function sourceText(ep: DriftEpisode): string {
-  if (ep.source === "reference_check") return "by a reference check";
-  if (ep.source === "shared_channel") return "on another mapping reading the same channel";
-  return `${ep.residuals} point${ep.residuals === 1 ? "" : "s"} in a row`;
+  return ep.source === "reference_check" ? "by a reference check" : `${ep.residuals} point${ep.residuals === 1 ? "" : "s"} in a row`;
 }
 
 /** "+29.9 mm (+14.9 signal units)" */
@@ -363,8 +361,6 @@ export function eventText(ev: ApiEvent, m: Pick<Mapping, "unit">): string {
       const how =
         d.source === "reference_check"
           ? "by a reference check"
-          : d.source === "shared_channel"
-          ? `on mapping #${n(d.found_on_mapping_id) ?? "?"}, which reads channel '${s(d.channel)}' too`
           : `from ${n(d.residuals) ?? "several"} learned points in a row${n(d.since_tuple_id) != null ? `, beginning with point #${d.since_tuple_id}` : ""}`;
       return `Drift detected ${how}: the sensor is off by ${size}; policy ${s(d.policy) || "–"}. ${sentence(s(d.message))}`;
     }
