@@ -147,9 +147,10 @@ def test_residual_of_a_point_on_the_function_is_small():
 def test_classify_tells_a_signal_offset_from_a_position_shift():
     from changecal.method.drift import classify
 
-    slopes = np.array([-1.2, -0.8, -0.5, -0.35])          # a GP2D12-like curve flattens
-    offset_s = tuple([8.0 + e for e in (0.1, -0.2, 0.15, 0.0)])
+    slopes = np.array([-1.2, -0.8, -0.5, -0.35, -0.6])     # a GP2D12-like curve flattens
+    offset_s = tuple([8.0 + e for e in (0.1, -0.2, 0.15, 0.0, 0.05)])
     assert classify(offset_s, tuple(np.array(offset_s) / slopes)) == "offset"
-    shift_x = tuple([-15.0 + e for e in (0.5, -0.4, 0.2, 0.0)])
+    shift_x = tuple([-15.0 + e for e in (0.5, -0.4, 0.2, 0.0, 0.1)])
     assert classify(tuple(-np.array(shift_x) * slopes), shift_x) == "shift"
-    assert classify((1.0, 2.0), (3.0, 4.0)) == "offset"   # too few to tell
+    # too few to tell: a shift needs five residuals, an offset is the default
+    assert classify(tuple(-np.array(shift_x[:4]) * slopes[:4]), shift_x[:4]) == "offset"

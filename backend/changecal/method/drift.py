@@ -46,10 +46,11 @@ __all__ = [
 DriftPolicy = Literal["none", "window", "forgetting", "auto"]
 DRIFT_POLICIES: tuple[str, ...] = ("none", "window", "forgetting", "auto")
 
+SHIFT_MIN_RESIDUALS = 5  # informative residuals before a run may be called a position shift
 # One residual moves a sum by at most Z_CLIP − k = 3: with h = 6 no single outlier and no
 # pair can alarm, three in a row of one sign can (a sequential test, not an outlier test).
 Z_CLIP = 4.0
-MAX_KEPT = 64          # residuals kept per side for the offset estimate
+MAX_KEPT = 64          # residuals kept per side (the offset estimate, the classification)
 
 
 @dataclass(frozen=True)
@@ -181,9 +182,11 @@ def classify(s_residuals: tuple[float, ...], x_residuals: tuple[float, ...]) -> 
     along the coordinate moves the *position* by a constant: the position residuals agree
     while the signal residuals vary with the slope. The one with the smaller relative spread
     (median absolute deviation / |median|) wins if it is below half the other's; otherwise,
-    and with fewer than 3 residuals, ``offset``.
+    and with fewer than ``SHIFT_MIN_RESIDUALS`` (5) residuals, ``offset``: misreading a step as
+    a shift moves every tuple, so a shift needs more evidence (three residuals raise an alarm;
+    if re-referencing does not explain them, the next alarm's run has more).
     """
-    if len(s_residuals) < 3 or len(x_residuals) != len(s_residuals):
+    if len(s_residuals) < SHIFT_MIN_RESIDUALS or len(x_residuals) != len(s_residuals):
         return "offset"
     # an offset unless the position residuals agree clearly better (moving every tuple for a
     # misread step does more harm than re-referencing for a misread shift)
