@@ -34,7 +34,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "backend"))
 
-from changecal.localserver import free_port  # noqa: E402
+from changecal.localserver import free_port, wait_healthy  # noqa: E402
 from changecal.sdk import ChangeCal  # noqa: E402
 
 API = "/api/v1"
@@ -81,17 +81,10 @@ class Service:
             env=env, stdout=self.log, stderr=subprocess.STDOUT, cwd=workdir)
 
     def wait_ready(self, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"the service exited ({self.proc.returncode}):\n{self.tail()}")
-            try:
-                if httpx.get(f"{self.url}{API}/health", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise RuntimeError(f"the service did not start in {timeout} s:\n{self.tail()}")
+        try:
+            wait_healthy(self.url, self.proc, timeout)
+        except RuntimeError as exc:
+            raise RuntimeError(f"{exc}:\n{self.tail()}") from None
 
     def cpu_s(self) -> float:
         """User + system CPU seconds the service process has used so far."""

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 import uvicorn
 from fastapi.testclient import TestClient
@@ -18,7 +16,7 @@ from sqlalchemy import create_engine, text
 
 from changecal.config import Settings
 from changecal.db import Database
-from changecal.localserver import free_port
+from changecal.localserver import free_port, wait_healthy
 from changecal.main import create_app
 from changecal.migrate import upgrade
 from changecal.models import Base
@@ -97,15 +95,8 @@ class LiveServer:
 
     def __enter__(self) -> LiveServer:
         self.thread.start()
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/api/v1/health", timeout=1).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.05)
-        raise RuntimeError("the live server did not start")
+        wait_healthy(self.url, timeout=20)
+        return self
 
     def __exit__(self, *exc: object) -> None:
         self.server.should_exit = True

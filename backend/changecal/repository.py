@@ -53,18 +53,6 @@ def bump_revision(session: Session, *, mapping: m.Mapping, at: datetime) -> None
     session.refresh(mapping, ["revision", "updated_at"])
 
 
-def active_tuple_arrays(
-    session: Session, *, mapping_id: int
-) -> tuple[list[float], list[float], list[str]]:
-    """x, s and source of every active tuple of the mapping (in one order)."""
-    rows = session.execute(
-        select(m.CalibrationTuple.x, m.CalibrationTuple.s, m.CalibrationTuple.source).where(
-            m.CalibrationTuple.mapping_id == mapping_id, m.CalibrationTuple.active.is_(True)
-        )
-    ).all()
-    return [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
-
-
 def _weight_case() -> Any:
     """The fit weight of a tuple's source, computed by the database (``SOURCE_WEIGHTS``)."""
     return case(*[(m.CalibrationTuple.source == str(src), w) for src, w in SOURCE_WEIGHTS.items()

@@ -13,7 +13,8 @@ import math
 import secrets
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from functools import lru_cache
@@ -141,14 +142,6 @@ def _fit(xs: list[float] | np.ndarray, ss: list[float] | np.ndarray, weights: np
                       weights=w, domain=domain)
 
 
-def _policy_multipliers(ids: np.ndarray, cfg: dict[str, Any] | m.Mapping, *,
-                        old_before: int | None, old_weight: float) -> np.ndarray:
-    get = cfg.get if isinstance(cfg, dict) else lambda k, d=None: getattr(cfg, k, d)
-    return md.policy_weights(ids, policy=get("drift_policy", "none") or "none",
-                             window=get("drift_window", None), half_life=get("drift_half_life", None),
-                             old_before=old_before, old_weight=old_weight)
-
-
 @dataclass
 class _TupleColumns:
     epoch: int
@@ -201,6 +194,16 @@ class TupleColumnsCache:
                 self._items.popitem(last=False)
 
 
+@contextmanager
+def _unavailable_on_db_error() -> Iterator[None]:
+    """An unreachable or locked database is a 503 with a retry hint, never a 500."""
+    try:
+        yield
+    except OperationalError as exc:
+        raise Unavailable(f"the database is unavailable ({type(exc.orig).__name__}); retry "
+                          "in a moment") from None
+
+
 DRIFT_QUIET_TO_RESOLVE = 10   # learned tuples without an alarm that resolve an episode
 DRIFT_OLD_WEIGHT = 0.1        # weight of pre-drift tuples while a shape drift is open
 DRIFT_RETIRE_Z = 3.0          # pre-drift tuples further off than this (in σ) are retired
@@ -233,11 +236,9 @@ class CalibrationService:
     ) -> T:
         """Run ``work`` in one write transaction; replay the stored answer for a retried key."""
         try:
-            result = self._write_once(actor=actor, idem=idem, out=out, work=work)
-        except OperationalError as exc:
             # also the reads of a stored answer: an unreachable database is a 503, not a 500
-            raise Unavailable(f"the database is unavailable ({type(exc.orig).__name__}); retry "
-                              "in a moment") from None
+            with _unavailable_on_db_error():
+                result = self._write_once(actor=actor, idem=idem, out=out, work=work)
         except WriterQueueTimeout:
             raise Unavailable("the database is busy: too many writers are queued; retry in a "
                               "moment") from None
@@ -294,12 +295,8 @@ class CalibrationService:
             session, before=now - timedelta(hours=self.settings.idempotency_ttl_hours))
 
     def _read(self, work: Callable[[Session], T]) -> T:
-        try:
-            with self.db.read() as session:
-                return work(session)
-        except OperationalError as exc:
-            raise Unavailable(f"the database is unavailable ({type(exc.orig).__name__}); retry "
-                              "in a moment") from None
+        with _unavailable_on_db_error(), self.db.read() as session:
+            return work(session)
 
     @staticmethod
     def _replay(session: Session, *, actor: str, idem: IdempotencyKey, out: type[T]) -> T | None:
@@ -339,8 +336,9 @@ class CalibrationService:
             episode = repo.open_drift_episode(session, mapping_id=mapping.id)
             old_before, old_weight = ((episode.old_before, episode.old_weight)
                                       if episode is not None else (None, 1.0))
-            weights = w * _policy_multipliers(ids, mapping, old_before=old_before,
-                                              old_weight=old_weight)
+            weights = w * md.policy_weights(
+                ids, policy=mapping.drift_policy, window=mapping.drift_window,
+                half_life=mapping.drift_half_life, old_before=old_before, old_weight=old_weight)
             return _fit(x, s, weights, kind=mapping.estimator,
                         initial_slope=mapping.initial_slope,
                         domain=(mapping.range_lo, mapping.range_hi))
@@ -548,36 +546,28 @@ class CalibrationService:
         if since_id is not None:
             for row in repo.active_tuples_since(session, mapping_id=mapping.id, since_id=since_id,
                                                 reference_id=old.id):
-                row.active = False
-                row.discard_reason = (f"learned under reference #{old.id} after the drift of "
-                                      f"episode {episode.id}; re-learned with s {-offset_s:+.4g}")
-                session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False,
-                                                reason=row.discard_reason, actor=actor))
-                copy = self._add_tuple(session, mapping=mapping, x=row.x, s=row.s - offset_s,
-                                       source=row.source, at=at, actor=actor,
-                                       attempt_id=row.attempt_id, loop_id=row.loop_id,
-                                       note=f"re-referenced copy of #{row.id} (drift episode "
-                                            f"{episode.id})")
-                moved.append(copy)
+                moved.append(self._relearn(
+                    session, mapping=mapping, row=row, x=row.x, s=row.s - offset_s, at=at,
+                    actor=actor,
+                    reason=f"learned under reference #{old.id} after the drift of episode "
+                           f"{episode.id}; re-learned with s {-offset_s:+.4g}",
+                    note=f"re-referenced copy of #{row.id} (drift episode {episode.id})"))
         shifted = 0
         if x_shift is not None and since_id is not None:
             # a fixture moved by Δ along the coordinate: a tuple (x, s) from before the drift
             # is (x − Δ, s − f(Δ)) now, relative to the new reference
             for row in repo.active_tuples_before(session, mapping_id=mapping.id,
                                                  before_id=since_id):
-                row.active = False
-                row.discard_reason = (f"the fixture moved {x_shift:+.4g} {mapping.unit} (drift "
-                                      f"episode {episode.id}); re-learned shifted")
-                session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False,
-                                                reason=row.discard_reason, actor=actor))
                 x_new = row.x - x_shift
-                if mapping.range_lo <= x_new <= mapping.range_hi:
-                    self._add_tuple(session, mapping=mapping, x=x_new, s=row.s - offset_s,
-                                    source=row.source, at=at, actor=actor,
-                                    attempt_id=row.attempt_id, loop_id=row.loop_id,
-                                    note=f"shifted copy of #{row.id}: x {-x_shift:+.4g}, s "
-                                         f"{-offset_s:+.4g} (drift episode {episode.id})")
-                    shifted += 1
+                copied = self._relearn(
+                    session, mapping=mapping, row=row, x=x_new, s=row.s - offset_s, at=at,
+                    actor=actor,
+                    reason=f"the fixture moved {x_shift:+.4g} {mapping.unit} (drift episode "
+                           f"{episode.id}); re-learned shifted",
+                    note=f"shifted copy of #{row.id}: x {-x_shift:+.4g}, s {-offset_s:+.4g} "
+                         f"(drift episode {episode.id})",
+                    copy=mapping.range_lo <= x_new <= mapping.range_hi)
+                shifted += copied is not None
         episode.reference_after_id = new.id
         session.flush()
         repo.bump_tuples_epoch(session, mapping=mapping)
@@ -592,6 +582,26 @@ class CalibrationService:
         self._event(session, at=at, actor=actor, kind="reference.recorded",
                     mapping_id=mapping.id, subject="reference", subject_id=new.id,
                     position=new.position, s_ref=new.s_ref, drift_episode_id=episode.id)
+
+    @staticmethod
+    def _retire(session: Session, *, row: m.CalibrationTuple, reason: str, at: datetime,
+                actor: str) -> None:
+        """Take a tuple out of the fit, with the reason in its history (it can be restored)."""
+        row.active = False
+        row.discard_reason = reason
+        session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False, reason=reason,
+                                        actor=actor))
+
+    def _relearn(self, session: Session, *, mapping: m.Mapping, row: m.CalibrationTuple,
+                 x: float, s: float, at: datetime, actor: str, reason: str, note: str,
+                 copy: bool = True) -> m.CalibrationTuple | None:
+        """Retire ``row`` and, if ``copy``, learn it again as ``(x, s)`` with its provenance."""
+        self._retire(session, row=row, reason=reason, at=at, actor=actor)
+        if not copy:
+            return None
+        return self._add_tuple(session, mapping=mapping, x=x, s=s, source=row.source, at=at,
+                               actor=actor, attempt_id=row.attempt_id, loop_id=row.loop_id,
+                               note=note)
 
     def _escalate_episode(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                           alarm: md.DriftAlarm, fn: method.FittedFunction, at: datetime,
@@ -639,12 +649,9 @@ class CalibrationService:
                 r = md.residual(fn, row.x, row.s, noise_band=mapping.noise_band,
                                 lo=mapping.range_lo, hi=mapping.range_hi)
                 if abs(r.z) > DRIFT_RETIRE_Z:
-                    row.active = False
-                    row.discard_reason = (f"contradicted by the tuples learned after drift "
-                                          f"episode {episode.id} ({r.x_residual:+.3g} "
-                                          f"{mapping.unit})")
-                    session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False,
-                                                    reason=row.discard_reason, actor=actor))
+                    self._retire(session, row=row, at=at, actor=actor,
+                                 reason=f"contradicted by the tuples learned after drift episode "
+                                        f"{episode.id} ({r.x_residual:+.3g} {mapping.unit})")
                     retired += 1
             repo.bump_tuples_epoch(session, mapping=mapping)
         episode.status = "resolved"
@@ -1394,8 +1401,11 @@ class CalibrationService:
                                                                  at=at)
                 id_arr = np.asarray(ids, dtype=np.int64)
                 weights = (np.array([method.source_weight(src) for src in sources], dtype=float)
-                           * _policy_multipliers(id_arr, cfg, old_before=old_before,
-                                                 old_weight=old_weight))
+                           * md.policy_weights(
+                               id_arr, policy=cfg.get("drift_policy", "none"),  # older versions
+                               window=cfg.get("drift_window"),                  # have no policy
+                               half_life=cfg.get("drift_half_life"), old_before=old_before,
+                               old_weight=old_weight))
                 fn = _fit(xs, ss, weights, kind=cfg["estimator"],
                           initial_slope=cfg["initial_slope"],
                           domain=(cfg["range_lo"], cfg["range_hi"]))

@@ -18,6 +18,7 @@ from pathlib import Path
 import httpx
 from sqlalchemy import create_engine, text
 
+from changecal.localserver import wait_healthy
 from tests.conftest import TABLE2_DISTANCE, TABLE2_ROTATION, free_port
 
 API = "/api/v1"
@@ -54,17 +55,11 @@ class ServiceProcess:
                 [sys.executable, "-m", "changecal.cli", "serve", "--host", "127.0.0.1",
                  "--port", str(self.port), "--log-level", "warning"],
                 env=env, stdout=log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"the service exited: {self.log.read_text()[-3000:]}")
-            try:
-                if httpx.get(f"{self.url}{API}/health", timeout=1).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.05)
-        raise RuntimeError("the service did not start")
+        try:
+            wait_healthy(self.url, self.proc, timeout)
+        except RuntimeError as exc:
+            raise RuntimeError(f"{exc}: {self.log.read_text()[-3000:]}") from None
+        return self
 
     def kill(self) -> None:
         assert self.proc is not None
