@@ -22,6 +22,7 @@ from changecal.migrate import upgrade
 from changecal.models import Base
 
 POSTGRES_URL = os.environ.get("TEST_POSTGRES_URL", "")
+TEST_CLIENT_HOST = "testserver"
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
 
 
@@ -70,8 +71,11 @@ def wipe(url: str) -> None:
 @pytest.fixture
 def settings(database_url: str, tmp_path: Path) -> Settings:
     wipe(database_url)
+    # "testserver" is the Host of Starlette's TestClient; the service answers to loopback names
+    # only unless told otherwise (tests/security checks the default itself)
     return Settings(database_url=database_url, migrate_on_start=False, data_dir=tmp_path,
-                    frontend_dir=tmp_path / "no-frontend", sse_poll_seconds=0.2)
+                    frontend_dir=tmp_path / "no-frontend", sse_poll_seconds=0.2,
+                    allowed_hosts=[TEST_CLIENT_HOST])
 
 
 @pytest.fixture

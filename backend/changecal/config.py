@@ -26,6 +26,20 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")  # a bind to every address of the machine
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "[::1]")
+MIB = 1024 * 1024
+
+
+def host_name(value: str) -> str:
+    """A host name as the ``Host`` header carries it, without the port: lower case, no trailing
+    dot, an IPv6 address in brackets (``::1`` and ``[::1]`` are both ``[::1]``)."""
+    name = value.strip().lower()
+    if ":" in name and not name.startswith("["):
+        name = f"[{name}]"
+    return name[:-1] if name.endswith(".") else name
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CHANGECAL_", extra="ignore")
 
@@ -41,6 +55,13 @@ class Settings(BaseSettings):
     # "auto": tokens are required unless the service is bound to a loopback address.
     auth: str = Field(default="auto", pattern="^(auto|required|open)$")
     cors_origins: list[str] = []
+    # Host header names the service answers to, besides the loopback names and the bind host
+    # (any other is a 400: DNS rebinding). "*": any. Bound to every address (0.0.0.0, ::),
+    # where tokens are always required, any name is answered until this names some.
+    allowed_hosts: list[str] = []
+    # the largest request body in bytes (413 above it; 0: no limit). 4 MiB holds the largest
+    # import (10 000 tuples) with readings and notes; see docs/decisions.md
+    max_body_bytes: int = Field(default=4 * MIB, ge=0)
     frontend_dir: Path = PROJECT_ROOT / "frontend" / "dist"
     idempotency_ttl_hours: float = Field(default=24.0, gt=0)
     fit_cache_size: int = Field(default=256, ge=1)
@@ -58,6 +79,20 @@ class Settings(BaseSettings):
     @classmethod
     def _strip(cls, v: object) -> object:
         return v.strip() if isinstance(v, str) else v
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _host_names(cls, v: list[str]) -> list[str]:
+        names = []
+        for entry in v:
+            name = host_name(entry)
+            bare = name[1:-1] if name.startswith("[") and name.endswith("]") else name
+            if name != "*" and (not bare or any(c in bare for c in "/@?#[] ")
+                                or (":" in bare and not _is_ip(bare))):
+                raise ValueError(f"{entry!r} is not a host name: give the name alone, without "
+                                 "scheme or port (cell-pc.local, 192.0.2.7, [::1]) or *")
+            names.append(name)
+        return names
 
     @model_validator(mode="after")
     def _default_sqlite(self) -> Settings:
@@ -78,8 +113,26 @@ class Settings(BaseSettings):
         return not is_loopback(self.host)
 
     @property
+    def allowed_host_names(self) -> frozenset[str] | None:
+        """The names a request's ``Host`` may carry (without port); None: any."""
+        if "*" in self.allowed_hosts or (not self.allowed_hosts and self.host in WILDCARD_HOSTS):
+            return None
+        names = {*LOOPBACK_NAMES, *self.allowed_hosts}
+        if self.host not in WILDCARD_HOSTS:
+            names.add(host_name(self.host))
+        return frozenset(names)
+
+    @property
     def is_sqlite(self) -> bool:
         return self.database_url.startswith("sqlite")
+
+
+def _is_ip(value: str) -> bool:
+    try:
+        ipaddress.ip_address(value)
+    except ValueError:
+        return False
+    return True
 
 
 @lru_cache

@@ -15,6 +15,12 @@ class ChangeCalError(Exception):
         self.errors = errors if errors is not None else ([(field, message)] if field else [])
 
 
+class BadRequest(ChangeCalError):
+    """A request the service will not look at (a ``Host`` it does not answer to, …)."""
+
+    status_code = 400
+
+
 class NotFound(ChangeCalError):
     status_code = 404
 
@@ -37,6 +43,10 @@ class Forbidden(ChangeCalError):
 
 class Unauthorized(ChangeCalError):
     status_code = 401
+
+
+class PayloadTooLarge(ChangeCalError):
+    status_code = 413
 
 
 class Unavailable(ChangeCalError):

@@ -13,6 +13,7 @@ from fastapi.staticfiles import StaticFiles
 
 from changecal import __version__
 from changecal.api import errors
+from changecal.api.guard import HostCheck, RequestGuard
 from changecal.api.routes import attempts, history, loops, mappings, system, tuples
 from changecal.config import Settings, get_settings
 from changecal.db import Database
@@ -95,9 +96,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     errors.install(app)
+    # Outermost last: the Host check, then CORS, then the guard of writes and bodies (inside
+    # CORS, so that its refusals of an allowed origin carry CORS headers); see api/guard.py.
+    app.add_middleware(RequestGuard, settings=settings)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
+    app.add_middleware(HostCheck, allowed=settings.allowed_host_names)
     for module in (mappings, attempts, loops, tuples, history, system):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(mappings.drift_router, prefix=API_PREFIX)

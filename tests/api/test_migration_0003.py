@@ -82,7 +82,7 @@ def test_an_old_database_upgrades_with_derived_tolerances(old_database, tmp_path
     command.upgrade(alembic_config(old_database), "head")
 
     settings = Settings(database_url=old_database, migrate_on_start=False, data_dir=tmp_path,
-                        frontend_dir=tmp_path / "no-frontend")
+                        frontend_dir=tmp_path / "no-frontend", allowed_hosts=["testserver"])
     with TestClient(create_app(settings), raise_server_exceptions=False) as client:
         out = {m["name"]: m for m in client.get("/api/v1/mappings").json()}
         assert {n: (m["tolerance"], m["tolerance_source"]) for n, m in out.items()} == {

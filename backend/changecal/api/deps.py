@@ -3,11 +3,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Header, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security.utils import get_authorization_scheme_param
 
 from changecal.config import Settings, get_settings
 from changecal.errors import Forbidden, Unauthorized
@@ -31,21 +33,59 @@ class Principal:
     role: Role
 
 
+# Headers that a proxy adds: a request carrying one came from elsewhere, whatever the socket says.
+PROXY_HEADERS = ("x-forwarded-for", "forwarded", "x-real-ip")
+# Where the guard in front of the app leaves the caller it authenticated (scope["state"]).
+PRINCIPAL_STATE = "changecal_principal"
+
+
+def came_through_proxy(headers: Mapping[str, str]) -> bool:
+    return any(name in headers for name in PROXY_HEADERS)
+
+
+def tokens_required_for(settings: Settings, headers: Mapping[str, str]) -> bool:
+    """Tokens are required by the settings, or because the request is not from this machine."""
+    return settings.tokens_required or came_through_proxy(headers)
+
+
+def bearer_token(authorization: str | None) -> str | None:
+    """The token of an ``Authorization: Bearer …`` header, as FastAPI's HTTPBearer reads it."""
+    scheme, credentials = get_authorization_scheme_param(authorization)
+    if not (authorization and scheme and credentials) or scheme.lower() != "bearer":
+        return None
+    return credentials
+
+
+def authenticate(service: CalibrationService, settings: Settings, token: str | None,
+                 headers: Mapping[str, str]) -> Principal:
+    """Who calls: the token's holder, or, open (loopback, no tokens required) and not through a
+    proxy, a caller without a token acts as admin. Raises Unauthorized otherwise. The routes (by
+    ``get_principal``) and the guard in front of the body (``api.guard``) both ask this."""
+    if token is not None:
+        row = service.authenticate(token)
+        if row is None:
+            raise Unauthorized("the API token is unknown or revoked")
+        return Principal(actor=f"{row.name} (token {row.id})", role=Role(row.role))
+    if settings.tokens_required:
+        raise Unauthorized("this service requires an API token: send Authorization: Bearer <token>")
+    if came_through_proxy(headers):
+        raise Unauthorized("this request came through a proxy (X-Forwarded-For, Forwarded or "
+                           "X-Real-IP): only a caller on this machine may go without a token; "
+                           "send Authorization: Bearer <token>")
+    return Principal(actor="local", role=Role.admin)
+
+
 def get_principal(
     service: ServiceDep,
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> Principal:
-    """Who calls. Open (loopback, no tokens required): a caller without a token acts as admin."""
-    settings: Settings = request.app.state.settings
-    if credentials is not None:
-        token = service.authenticate(credentials.credentials)
-        if token is None:
-            raise Unauthorized("the API token is unknown or revoked")
-        return Principal(actor=f"{token.name} (token {token.id})", role=Role(token.role))
-    if settings.tokens_required:
-        raise Unauthorized("this service requires an API token: send Authorization: Bearer <token>")
-    return Principal(actor="local", role=Role.admin)
+    """Who calls (see ``authenticate``); a write was authenticated by the guard already."""
+    known = request.scope.get("state", {}).get(PRINCIPAL_STATE)
+    if isinstance(known, Principal):
+        return known
+    token = credentials.credentials if credentials is not None else None
+    return authenticate(service, request.app.state.settings, token, request.headers)
 
 
 def require(role: Role):  # noqa: ANN201

@@ -55,15 +55,19 @@ def allowed_methods(request: Request) -> list[str]:
     return allowed
 
 
+def error_response(exc: ChangeCalError) -> JSONResponse:
+    """The answer to a domain error; also what the guards in front of the app send."""
+    errors = [{"field": f, "message": msg} for f, msg in exc.errors]
+    headers = {"Retry-After": "1"} if isinstance(exc, Unavailable) else None
+    if exc.status_code == 401:
+        headers = {"WWW-Authenticate": "Bearer"}
+    return JSONResponse(_body(exc.message, errors), status_code=exc.status_code, headers=headers)
+
+
 def install(app: FastAPI) -> None:
     @app.exception_handler(ChangeCalError)
     async def _domain(_request: Request, exc: ChangeCalError) -> JSONResponse:
-        errors = [{"field": f, "message": msg} for f, msg in exc.errors]
-        headers = {"Retry-After": "1"} if isinstance(exc, Unavailable) else None
-        if exc.status_code == 401:
-            headers = {"WWW-Authenticate": "Bearer"}
-        return JSONResponse(_body(exc.message, errors), status_code=exc.status_code,
-                            headers=headers)
+        return error_response(exc)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request, status
 
 from changecal import __version__
-from changecal.api.deps import Admin, ServiceDep, Viewer
+from changecal.api.deps import Admin, ServiceDep, Viewer, tokens_required_for
 from changecal.api.routes import ERRORS
 from changecal.schemas import ServiceInfo, TokenCreate, TokenCreated, TokenPublic, WhoAmI
 
@@ -26,14 +26,15 @@ def get_info(request: Request, svc: ServiceDep) -> ServiceInfo:
     """What the browser app needs before sign-in: whether tokens are required, where the
     simulated cell's 3D view runs (no token needed)."""
     settings = request.app.state.settings
-    return ServiceInfo(version=__version__, tokens_required=settings.tokens_required,
+    return ServiceInfo(version=__version__,
+                       tokens_required=tokens_required_for(settings, request.headers),
                        database=svc.db.dialect, view_url=settings.view_url or None)
 
 
 @router.get("/whoami", name="whoami")
 def whoami(request: Request, who: Viewer) -> WhoAmI:
     return WhoAmI(actor=who.actor, role=who.role,
-                  tokens_required=request.app.state.settings.tokens_required)
+                  tokens_required=tokens_required_for(request.app.state.settings, request.headers))
 
 
 @router.get("/tokens", name="list_tokens")

@@ -1,0 +1,204 @@
+"""The guards in front of the app, as pure ASGI middleware (BaseHTTPMiddleware would buffer the
+event stream): what a request must be before any route looks at it.
+
+- ``HostCheck`` (outermost): the ``Host`` header must name a host the service answers to
+  (``Settings.allowed_host_names``: the loopback names and the bind host by default), else 400.
+  A page on a name its owner controls that resolves to 127.0.0.1 (DNS rebinding) is same-origin
+  to the browser, and would otherwise reach every route of an open service.
+- ``RequestGuard`` (inside the CORS middleware, so that refusals of allowed origins carry CORS
+  headers):
+  1. a write (any method but GET, HEAD, OPTIONS) from another site is a 403, in every mode: a
+     ``Sec-Fetch-Site`` of ``cross-site`` or ``same-site``, or an ``Origin`` that is neither the
+     request's own nor one of ``cors_origins``. Requests without those headers (controllers,
+     curl, the SDK) are not a browser's and pass; a browser sends both with every write.
+  2. a write to the API is authenticated (``deps.authenticate``, the routes' own check) before
+     its body is read: a missing, unknown or revoked token is a 401 without a byte of the body
+     read. The caller is left in ``scope["state"]`` for ``deps.get_principal``.
+  3. a body above ``max_body_bytes`` is a 413: by ``Content-Length`` before the app runs, and
+     while it streams (chunked), cut off once the cap is passed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable, MutableMapping
+from typing import Any
+
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import Headers
+
+from changecal.api.deps import PRINCIPAL_STATE, authenticate, bearer_token
+from changecal.api.errors import error_response
+from changecal.config import Settings, host_name
+from changecal.errors import BadRequest, ChangeCalError, Forbidden, PayloadTooLarge
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+API_PREFIX = "/api/"
+DEFAULT_PORTS = {"http": "80", "https": "443", "ws": "80", "wss": "443"}
+
+
+def split_host(value: str) -> tuple[str, str] | None:
+    """``Host`` → (name as ``config.host_name`` spells it, port or ""); None when malformed."""
+    value = value.strip()
+    if value.startswith("["):
+        end = value.find("]")
+        if end < 0:
+            return None
+        name, rest = value[:end + 1], value[end + 1:]
+        if rest and not rest.startswith(":"):
+            return None
+        port = rest[1:]
+    else:
+        name, _, port = value.partition(":")
+        if not name:
+            return None
+    if port and not port.isdigit():
+        return None
+    if any(c.isspace() or c in "/@?#\\" for c in name):
+        return None
+    return host_name(name), port
+
+
+def origin_of(scheme: str, host: str) -> str | None:
+    """``scheme://host[:port]`` in one spelling: lower case, without the scheme's default port."""
+    parts = split_host(host)
+    if parts is None:
+        return None
+    name, port = parts
+    if port == DEFAULT_PORTS.get(scheme):
+        port = ""
+    return f"{scheme}://{name}" + (f":{port}" if port else "")
+
+
+def normal_origin(origin: str) -> str | None:
+    scheme, sep, rest = origin.strip().lower().rstrip("/").partition("://")
+    if not sep or not scheme or "/" in rest:
+        return None
+    return origin_of(scheme, rest)
+
+
+async def _refuse(exc: ChangeCalError, scope: Scope, receive: Receive, send: Send) -> None:
+    await error_response(exc)(scope, receive, send)
+
+
+class HostCheck:
+    """400 for a request whose ``Host`` is not an allowed host name (None: any is)."""
+
+    def __init__(self, app: ASGIApp, allowed: frozenset[str] | None) -> None:
+        self.app = app
+        self.allowed = allowed
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or self.allowed is None:
+            await self.app(scope, receive, send)
+            return
+        host = Headers(scope=scope).get("host")
+        parts = split_host(host) if host is not None else None
+        if parts is None or parts[0] not in self.allowed:
+            shown = "missing" if host is None else repr(host[:100])
+            message = (f"the Host header is {shown}: this service answers to "
+                       f"{', '.join(sorted(self.allowed))} only (setting allowed_hosts)")
+            await _refuse(BadRequest(message, field="Host"), scope, receive, send)
+            return
+        await self.app(scope, receive, send)
+
+
+class RequestGuard:
+    """Cross-site writes (403), writes without valid credentials (401) and bodies over the cap
+    (413), all before the body is read; see the module."""
+
+    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+        self.app = app
+        self.settings = settings
+        self.max_body = settings.max_body_bytes
+        self.any_origin = "*" in settings.cors_origins
+        self.cors_origins = {o for o in map(normal_origin, settings.cors_origins) if o}
+
+    def cross_site(self, scope: Scope, headers: Headers) -> ChangeCalError | None:
+        origin = headers.get("origin")
+        if origin is not None and (self.any_origin or normal_origin(origin) in self.cors_origins):
+            return None  # an origin the settings let in (cors_origins)
+        site = headers.get("sec-fetch-site", "").strip().lower()
+        if site in ("cross-site", "same-site"):
+            return Forbidden(f"a write from another site is refused (Sec-Fetch-Site: {site}): "
+                             "only the service's own pages and origins listed in cors_origins "
+                             "may change anything from a browser", field="Sec-Fetch-Site")
+        if origin is not None:
+            own = origin_of(scope.get("scheme", "http"), headers.get("host", ""))
+            if own is None or normal_origin(origin) != own:
+                return Forbidden(f"a write from another origin is refused (Origin: {origin[:100]}, "
+                                 f"this service is {own}): only the service's own pages and "
+                                 "origins listed in cors_origins may change anything from a "
+                                 "browser", field="Origin")
+        return None
+
+    def too_large(self) -> PayloadTooLarge:
+        return PayloadTooLarge(f"the body is larger than {self.max_body} bytes, the most this "
+                               "service accepts (setting max_body_bytes)", field="body")
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        write = scope["method"] not in SAFE_METHODS
+        if write and (refusal := self.cross_site(scope, headers)) is not None:
+            await _refuse(refusal, scope, receive, send)
+            return
+        if write and scope["path"].startswith(API_PREFIX):
+            try:
+                principal = await run_in_threadpool(
+                    authenticate, scope["app"].state.service, self.settings,
+                    bearer_token(headers.get("authorization")), headers)
+            except ChangeCalError as exc:
+                await _refuse(exc, scope, receive, send)
+                return
+            scope.setdefault("state", {})[PRINCIPAL_STATE] = principal
+        if self.max_body:
+            length = headers.get("content-length", "").strip()
+            if length.isdigit() and int(length) > self.max_body:
+                await _refuse(self.too_large(), scope, receive, send)
+                return
+            receive, send = self._capped(scope, receive, send)
+        await self.app(scope, receive, send)
+
+    def _capped(self, scope: Scope, receive: Receive, send: Send) -> tuple[Receive, Send]:
+        """``receive`` that counts the body and, once it passes the cap, answers 413 (unless the
+        app has begun its answer) and tells the app the client is gone; ``send`` that drops
+        what the app answers after that."""
+        received = 0
+        refused = False
+        started = False
+
+        async def capped_send(message: Message) -> None:
+            nonlocal started
+            if refused:
+                return
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        async def capped_receive() -> Message:
+            nonlocal received, refused
+            if refused:
+                return {"type": "http.disconnect"}
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_body:
+                    if not started:
+                        await error_response(self.too_large())(scope, _nothing, send)
+                    refused = True
+                    return {"type": "http.disconnect"}
+            return message
+
+        return capped_receive, capped_send
+
+
+async def _nothing() -> Message:
+    return {"type": "http.disconnect"}
