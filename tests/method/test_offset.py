@@ -1,0 +1,233 @@
+"""Offset tracking (pure): the gated scalar Kalman filter of a sensor channel's offset, tracked
+from reference readings. Properties: a constant offset without bias, a step followed within
+a bounded number of readings, a spike moving it by less than a bound, a warm-up ramp with a
+bounded lag."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from changecal.method.offset import (
+    OffsetConfig,
+    OffsetTracker,
+    capped,
+    observation,
+    predict,
+    steady_state,
+    track,
+    update,
+)
+
+PROPS = settings(max_examples=40, deadline=None, derandomize=True, database=None)
+sigmas = st.floats(min_value=0.05, max_value=5.0)
+offsets = st.floats(min_value=-100.0, max_value=100.0)
+seeds = st.integers(min_value=0, max_value=2**31 - 1)
+modes = st.sampled_from(["huber", "reject"])
+
+
+def _config(sigma: float, mode: str = "huber", **kw) -> OffsetConfig:
+    # a random walk of about a tenth of the reading noise per reading
+    return OffsetConfig(process_var=kw.pop("q", (0.1 * sigma) ** 2), per="reading",
+                        initial_var=kw.pop("p0", (3.0 * sigma) ** 2), mode=mode, **kw)
+
+
+# ----------------------------------------------------------------------------- array functions
+
+
+def test_predict_grows_the_variance_only() -> None:
+    o, p = predict(np.array([1.0, -2.0]), np.array([0.5, 0.1]), np.array([2.0, 0.0]), 0.25)
+    assert o.tolist() == [1.0, -2.0] and p.tolist() == pytest.approx([1.0, 0.1])
+    _, capped_p = predict(0.0, 0.5, 1e9, 1.0, max_var=4.0)
+    assert float(capped_p) == 4.0
+    _, neg = predict(0.0, 0.5, -3.0, 1.0)         # time never runs backwards
+    assert float(neg) == 0.5
+
+
+def test_observation_is_the_combined_reading_minus_the_baseline() -> None:
+    y, r = observation([510, 512, 511, 600, 509], 500.0, sigma=2.0, pose_var=0.5)
+    assert y == pytest.approx(np.mean([510, 511, 512]) - 500.0)   # the extremes are trimmed
+    assert r == pytest.approx(4.0 / 5 + 0.5)
+    assert observation(503.0, 500.0) == (3.0, 1e-12)
+    with pytest.raises(ValueError):
+        observation([1.0], 0.0, sigma=-1.0)
+
+
+def test_update_inside_the_gate_is_the_kalman_update() -> None:
+    u = update(0.0, 1.0, 1.0, 1.0, gate=3.0)
+    assert float(u.offset) == pytest.approx(0.5) and float(u.variance) == pytest.approx(0.5)
+    assert float(u.weight) == 1.0 and not bool(u.outlier)
+
+
+def test_update_of_an_outlier_moves_by_the_gate_bound() -> None:
+    p, r, gate = 0.4, 0.6, 3.0
+    u = update(0.0, p, 50.0, r, gate=gate, mode="huber")
+    assert bool(u.outlier)
+    assert float(u.offset) == pytest.approx(gate * p / math.sqrt(p + r))
+    rej = update(0.0, p, 50.0, r, gate=gate, mode="reject")
+    assert float(rej.offset) == 0.0 and float(rej.variance) == p
+
+
+def test_update_broadcasts() -> None:
+    u = update(np.zeros(3), 1.0, np.array([0.5, 1.0, 100.0]), np.array([1.0, 1.0, 1.0]))
+    assert u.offset.shape == (3,) and u.outlier.tolist() == [False, False, True]
+
+
+def test_steady_state_matches_the_recursion() -> None:
+    q, r = 0.01, 1.0
+    prior, k = steady_state(q, r)
+    p = 10.0
+    for _ in range(2000):
+        p = p + q
+        kk = p / (p + r)
+        p = (1 - kk) * p
+    assert p + q == pytest.approx(prior) and kk == pytest.approx(k)
+
+
+def test_capped() -> None:
+    assert capped(0.0, 2.0, 3.0) == (2.0, False)
+    assert capped(0.0, 8.0, 3.0) == (3.0, True)
+    assert capped(1.0, -8.0, 3.0) == (-2.0, True)
+    with pytest.raises(ValueError):
+        capped(0.0, 1.0, 0.0)
+
+
+def test_config_refuses_nonsense() -> None:
+    for bad in (dict(process_var=-1), dict(initial_var=0), dict(gate=0), dict(step_after=1),
+                dict(per="hour"), dict(mode="median")):
+        with pytest.raises(ValueError):
+            OffsetConfig(**bad)
+
+
+# ----------------------------------------------------------------------------- the tracker
+
+
+def test_tracker_round_trips_through_a_dict() -> None:
+    cfg = _config(1.0)
+    tr = OffsetTracker.start(cfg, t=10.0)
+    tr, _ = tr.step(5.0, 1.0, cfg, t=11.0)
+    tr, _ = tr.step(50.0, 1.0, cfg, t=12.0)     # an outlier: a run of one
+    again = OffsetTracker.from_dict(tr.to_dict())
+    assert again == tr
+    assert OffsetTracker.from_dict(None) == OffsetTracker()
+    import json
+
+    assert OffsetTracker.from_dict(json.loads(json.dumps(tr.to_dict()))) == tr
+
+
+def test_per_second_grows_with_the_time_between_readings() -> None:
+    cfg = OffsetConfig(process_var=0.01, per="second", initial_var=0.1)
+    tr = OffsetTracker.start(cfg, t=0.0)
+    assert tr.predicted(cfg, 100.0).variance == pytest.approx(0.1 + 1.0)
+    per_reading = OffsetConfig(process_var=0.01, per="reading", initial_var=0.1)
+    tr2, _ = OffsetTracker.start(per_reading).step(0.0, 1.0, per_reading)
+    assert tr2.predicted(per_reading, 1e6).variance == pytest.approx(tr2.variance + 0.01)
+
+
+def test_reset_keeps_the_counters() -> None:
+    cfg = _config(1.0)
+    tr = OffsetTracker.start(cfg)
+    for y in (40.0, 41.0):
+        tr, _ = tr.step(y, 1.0, cfg)
+    assert tr.steps == 1 and tr.offset == pytest.approx(40.5)
+    back = tr.reset(cfg, offset=0.0)
+    assert back.offset == 0.0 and back.variance == cfg.initial_var and back.steps == 1
+
+
+@PROPS
+@given(offsets, sigmas, seeds, modes)
+def test_a_constant_offset_is_tracked_without_bias(offset, sigma, seed, mode) -> None:
+    rng = np.random.default_rng(seed)
+    cfg = _config(sigma, mode)
+    ys = offset + rng.normal(0.0, sigma, 300)
+    out = track(ys, sigma ** 2, cfg)
+    prior, k = steady_state(cfg.process_var, sigma ** 2)
+    # the steady-state estimate has variance (1 − K) P⁻; the error of the last one is one
+    # draw of it (a generous 6 σ: the property holds for every generated case)
+    sd = math.sqrt((1 - k) * prior)
+    assert abs(out["offset"][-1] - offset) <= 6.0 * sd + 1e-9
+
+
+def test_the_mean_error_over_many_runs_is_zero() -> None:
+    rng = np.random.default_rng(7)
+    sigma, offset = 1.5, 12.0
+    cfg = _config(sigma)
+    finals = [track(offset + rng.normal(0, sigma, 150), sigma ** 2, cfg)["offset"][-1]
+              for _ in range(300)]
+    prior, k = steady_state(cfg.process_var, sigma ** 2)
+    se = math.sqrt((1 - k) * prior / 300)
+    assert abs(np.mean(finals) - offset) <= 4.0 * se
+
+
+@PROPS
+@given(sigmas, st.floats(min_value=8.0, max_value=200.0), st.sampled_from([1, -1]), seeds,
+       modes, st.integers(min_value=2, max_value=4))
+def test_a_step_is_followed_within_step_after_readings(sigma, size_sigmas, sign, seed, mode,
+                                                       after) -> None:
+    rng = np.random.default_rng(seed)
+    cfg = _config(sigma, mode, step_after=after)
+    before = rng.normal(0.0, sigma, 60)
+    step = sign * size_sigmas * sigma
+    after_ys = step + rng.normal(0.0, sigma, 20)
+    out = track(np.concatenate([before, after_ys]), sigma ** 2, cfg)
+    # at most `after` readings of the new level, and then it is there (within the noise of
+    # the mean of `after` readings, at 6 σ)
+    i = 60 + after - 1
+    assert out["step"][60:i + 1].any()
+    assert abs(out["offset"][i] - step) <= 6.0 * sigma / math.sqrt(after)
+    assert abs(out["offset"][-1] - step) <= 6.0 * sigma
+
+
+@PROPS
+@given(sigmas, st.floats(min_value=-1e4, max_value=1e4), seeds, modes)
+def test_a_single_spike_moves_it_by_less_than_the_gate_bound(sigma, spike, seed, mode) -> None:
+    rng = np.random.default_rng(seed)
+    cfg = _config(sigma, mode)
+    state = OffsetTracker.start(cfg)
+    for y in rng.normal(0.0, sigma, 80):
+        state, _ = state.step(float(y), sigma ** 2, cfg)
+    prior = state.predicted(cfg)
+    after, res = state.step(spike, sigma ** 2, cfg)
+    bound = cfg.gate * math.sqrt(prior.variance)     # Huber: gate · P / √(P + R) ≤ gate · √P
+    assert abs(after.offset - state.offset) <= bound + 1e-9
+    if res.outlier and mode == "reject":
+        assert after.offset == state.offset
+    # and the readings after it bring it back: one spike is no step
+    for y in rng.normal(0.0, sigma, 10):
+        after, r2 = after.step(float(y), sigma ** 2, cfg)
+        assert not r2.step
+
+
+@PROPS
+@given(sigmas, st.floats(min_value=0.0, max_value=2.0), st.sampled_from([1, -1]), seeds)
+def test_a_warm_up_ramp_is_followed_with_a_bounded_lag(sigma, rate_sigmas, sign, seed) -> None:
+    """A ramp of ``rate`` per reading (up to two σ per reading, far faster than a warm-up):
+    inside the gate the Kalman lag is ``rate (1 − K) / K``; a faster ramp leaves the gate and
+    is caught up by steps. Either way the lag stays below the larger of the two, plus noise."""
+    rng = np.random.default_rng(seed)
+    cfg = _config(sigma)
+    rate = sign * rate_sigmas * sigma
+    n = 200
+    truth = rate * np.arange(n)
+    out = track(truth + rng.normal(0.0, sigma, n), sigma ** 2, cfg)
+    prior, k = steady_state(cfg.process_var, sigma ** 2)
+    kalman_lag = abs(rate) * (1 - k) / k
+    gate_lag = cfg.gate * math.sqrt(prior + sigma ** 2) + cfg.step_after * abs(rate)
+    bound = min(kalman_lag, gate_lag) + 6.0 * sigma
+    lag = np.abs(out["offset"][50:] - truth[50:])
+    assert lag.max() <= bound, (lag.max(), kalman_lag, gate_lag)
+
+
+def test_a_warm_up_like_exponential_is_followed() -> None:
+    """The sim's warm-up shape (12 counts, time constant 600 s), read every 11 s with σ 0.5:
+    the tracked offset stays within a count of it after the first minutes."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 1300, 11.0)
+    truth = 12.0 * (1 - np.exp(-t / 600.0))
+    cfg = OffsetConfig(process_var=0.02, per="second", initial_var=1.0)
+    out = track(truth + rng.normal(0, 0.5, t.size), 0.25, cfg, times=t)
+    assert np.abs(out["offset"][10:] - truth[10:]).max() < 1.0
