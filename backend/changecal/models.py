@@ -61,6 +61,9 @@ class Mapping(Base):
     name: Mapped[str] = mapped_column(String(200))
     description: Mapped[str] = mapped_column(Text, default="")
     task_frame: Mapped[str] = mapped_column(String(200))
+    # The cell whose physical sensors the signal's channels name: a channel's tracked offset
+    # (``sensors``) applies to every mapping of its cell that reads it, and to no other.
+    cell: Mapped[str] = mapped_column(String(200), default="default", server_default="default")
     coordinate: Mapped[str] = mapped_column(String(40))
     unit: Mapped[str] = mapped_column(String(20))
     signal: Mapped[str] = mapped_column(String(500))
@@ -101,7 +104,7 @@ class Mapping(Base):
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
     deleted_at: Mapped[datetime | None]
 
-    __table_args__ = (Index("ix_mappings_name", "name"),)
+    __table_args__ = (Index("ix_mappings_name", "name"), Index("ix_mappings_cell", "cell"))
 
 
 class MappingVersion(Base):
@@ -127,6 +130,10 @@ class Reference(Base):
     readings_used: Mapped[int] = mapped_column(Integer, default=1)
     noise_sigma: Mapped[float | None]
     s_ref: Mapped[float]
+    # The applied offset of each tracked sensor of the mapping's cell when it was recorded
+    # ({channel: offset}; a channel not named had none): a later estimate subtracts only what
+    # changed since, so s_ref stays valid.
+    offsets: Mapped[dict[str, Any]] = mapped_column(default=dict, server_default="{}")
     note: Mapped[str] = mapped_column(Text, default="")
     actor: Mapped[str] = mapped_column(String(200))
     recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -233,6 +240,8 @@ class Attempt(Base):
     right_first_time: Mapped[bool | None] = mapped_column(Boolean)
     reason: Mapped[str | None] = mapped_column(Text)
     reference_id: Mapped[int | None] = mapped_column(ForeignKey("mapping_references.id"))
+    # The sensor offsets subtracted from the readings ({channel: offset since the reference})
+    offsets: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     actor: Mapped[str] = mapped_column(String(200))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -281,6 +290,9 @@ class CorrectiveLoop(Base):
     moves: Mapped[int] = mapped_column(Integer, default=0)
     next_move: Mapped[float | None]
     reference_id: Mapped[int | None] = mapped_column(ForeignKey("mapping_references.id"))
+    # The sensor offsets the loop's readings are corrected by, pinned when it starts (so that
+    # its Secant steps see one signal), {channel: offset since the reference}
+    offsets: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     actor: Mapped[str] = mapped_column(String(200))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -317,6 +329,64 @@ class LoopStep(Base):
     loop: Mapped[CorrectiveLoop] = relationship(back_populates="steps")
 
     __table_args__ = (UniqueConstraint("loop_id", "k", name="uq_loop_steps_loop_k"),)
+
+
+class Sensor(Base):
+    """A physical sensor of a cell (a channel of the cell's mappings) and its tracked offset.
+
+    ``baseline``: what the channel reads at its reference pose with offset 0; ``offset``: the
+    offset applied to every mapping of the cell that reads it (it follows the tracker's
+    estimate by at most a bounded step per update); ``tracker``: the filter's state
+    (``method.offset.OffsetTracker.to_dict``), whose ``offset`` is the estimate.
+    """
+
+    __tablename__ = "sensors"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    cell: Mapped[str] = mapped_column(String(200))
+    channel: Mapped[str] = mapped_column(String(64))
+    baseline: Mapped[float]
+    offset: Mapped[float] = mapped_column(default=0.0)
+    tracker: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    # σ of one reading of the channel, measured from reference readings (MAD, pooled)
+    noise_sigma: Mapped[float | None]
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    last_reading_at: Mapped[datetime | None]
+    actor: Mapped[str] = mapped_column(String(200))
+    version: Mapped[int] = mapped_column(Integer, default=1)
+
+    __table_args__ = (UniqueConstraint("cell", "channel", name="uq_sensors_cell_channel"),)
+    __mapper_args__ = {"version_id_col": version}
+
+
+class SensorUpdate(Base):
+    """One change of a sensor's tracked offset: a reference reading, an operator's reset or
+    its undo, an applied proposal. ``state_before`` makes a reset undoable."""
+
+    __tablename__ = "sensor_updates"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    sensor_id: Mapped[int] = mapped_column(ForeignKey("sensors.id"), index=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    kind: Mapped[str] = mapped_column(String(20))
+    mapping_id: Mapped[int | None] = mapped_column(Integer)
+    reading: Mapped[float | None]
+    readings_used: Mapped[int] = mapped_column(Integer, default=0)
+    observation: Mapped[float | None]
+    variance: Mapped[float | None]
+    z: Mapped[float | None]
+    weight: Mapped[float | None]
+    outlier: Mapped[bool] = mapped_column(Boolean, default=False)
+    step: Mapped[bool] = mapped_column(Boolean, default=False)
+    estimate: Mapped[float]
+    estimate_sigma: Mapped[float]
+    applied_before: Mapped[float]
+    applied: Mapped[float]
+    capped: Mapped[bool] = mapped_column(Boolean, default=False)
+    state_before: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    note: Mapped[str] = mapped_column(Text, default="")
+    actor: Mapped[str] = mapped_column(String(200))
 
 
 class Event(Base):
