@@ -432,3 +432,61 @@ def count_active_tokens(session: Session) -> int:
     return session.scalar(
         select(func.count()).select_from(m.ApiToken).where(m.ApiToken.revoked_at.is_(None))
     ) or 0
+
+
+# ----------------------------------------------------------------------------- sensors
+
+
+def mappings_in_cell(session: Session, *, cell: str) -> Sequence[m.Mapping]:
+    """The cell's mappings (not deleted), by id."""
+    return session.scalars(
+        select(m.Mapping).where(m.Mapping.cell == cell, m.Mapping.deleted_at.is_(None))
+        .order_by(m.Mapping.id)
+    ).all()
+
+
+def get_sensor(session: Session, *, cell: str, channel: str, for_update: bool = False
+               ) -> m.Sensor | None:
+    stmt = select(m.Sensor).where(m.Sensor.cell == cell, m.Sensor.channel == channel)
+    if for_update:
+        stmt = stmt.with_for_update()
+    return session.scalars(stmt).one_or_none()
+
+
+def list_sensors(session: Session, *, cell: str) -> Sequence[m.Sensor]:
+    return session.scalars(
+        select(m.Sensor).where(m.Sensor.cell == cell).order_by(m.Sensor.channel)
+    ).all()
+
+
+def sensor_offsets(session: Session, *, cell: str) -> dict[str, float]:
+    """{channel: applied offset} of the cell's tracked sensors."""
+    rows = session.execute(select(m.Sensor.channel, m.Sensor.offset)
+                           .where(m.Sensor.cell == cell)).all()
+    return {r[0]: float(r[1]) for r in rows}
+
+
+def sensor_history(session: Session, *, sensor_id: int, limit: int
+                   ) -> Sequence[m.SensorUpdate]:
+    """The sensor's updates, newest first."""
+    return session.scalars(
+        select(m.SensorUpdate).where(m.SensorUpdate.sensor_id == sensor_id)
+        .order_by(m.SensorUpdate.id.desc()).limit(limit)
+    ).all()
+
+
+def sensor_updates_of_kind(session: Session, *, sensor_id: int, kinds: Sequence[str]
+                           ) -> Sequence[m.SensorUpdate]:
+    return session.scalars(
+        select(m.SensorUpdate).where(m.SensorUpdate.sensor_id == sensor_id,
+                                     m.SensorUpdate.kind.in_(kinds))
+        .order_by(m.SensorUpdate.id.desc())
+    ).all()
+
+
+def newest_references(session: Session, *, mapping_id: int, limit: int = 50
+                      ) -> Sequence[m.Reference]:
+    return session.scalars(
+        select(m.Reference).where(m.Reference.mapping_id == mapping_id)
+        .order_by(m.Reference.id.desc()).limit(limit)
+    ).all()

@@ -44,6 +44,19 @@ Name = Annotated[
 ]
 Text = Annotated[str, StringConstraints(max_length=2000)]
 Channel = Annotated[str, StringConstraints(min_length=1, max_length=64)]
+#: A cell's name: like every name (1-200 characters, no control characters, not blank), and
+#: without "/" (it is a segment of /cells/{cell}/...).
+CELL_PATTERN = r"^[^\x00-\x1f\x7f/]*[^\s\x00-\x1f\x7f/][^\x00-\x1f\x7f/]*$"
+CellName = Annotated[
+    str,
+    StringConstraints(min_length=1, max_length=200, pattern=CELL_PATTERN),
+    AfterValidator(str.strip),
+    Field(description="The cell whose physical sensors the signal's channels name (e.g. "
+          "`cell-3`): a sensor's tracked offset applies to every mapping of its cell that "
+          "reads it, and to no other. No \"/\"."),
+]
+#: A channel as the signal expressions spell it (and the path /cells/{cell}/sensors/{channel}).
+CHANNEL_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]{0,63}$"
 _NUMBER = TypeAdapter(Number)
 
 
@@ -206,6 +219,7 @@ class MappingBase(Strict_):
     name: Name
     description: Text = ""
     task_frame: Name = "world"
+    cell: CellName = "default"
     coordinate: Coordinate
     unit: UnitText | None = None
     signal: SignalText
@@ -245,6 +259,7 @@ class MappingUpdate(Strict_):
     name: Name = None  # type: ignore[assignment]
     description: Text = None  # type: ignore[assignment]
     task_frame: Name = None  # type: ignore[assignment]
+    cell: CellName = None  # type: ignore[assignment]
     coordinate: Coordinate = None  # type: ignore[assignment]
     unit: UnitText = None  # type: ignore[assignment]
     signal: SignalText = None  # type: ignore[assignment]
@@ -289,9 +304,26 @@ class ReferencePublic(BaseModel):
                                       "signal, measured from the spread of the readings (at "
                                       "least 3 per channel); null otherwise.")
     s_ref: float
+    offsets: dict[str, float] = Field(default={}, description="The applied offset of each "
+                                      "tracked sensor of the cell when it was recorded; later "
+                                      "answers subtract only what changed since.")
     note: str
     actor: str
     recorded_at: datetime
+
+
+class AppliedOffsets(BaseModel):
+    """The sensor offsets an answer subtracted from the readings, and the reference they are
+    relative to."""
+
+    reference_id: int | None = Field(default=None, description="The reference (its s_ref and "
+                                     "its offsets) the signal was taken against.")
+    offsets: dict[str, float] = Field(
+        default={}, description="Per tracked channel of the signal: its applied offset now "
+        "minus the one when the reference was recorded, subtracted from the readings (sensor "
+        "units). Empty: no channel of the signal is tracked.")
+    offset_s: float = Field(default=0.0, description="What the offsets moved the signal by "
+                            "(signal units): Σ coefficient × offset.")
 
 
 class DriftAction(BaseModel):
@@ -310,8 +342,14 @@ class DriftProposal(BaseModel):
                                   "before the drift would move by -x_shift (task units).")
     since_tuple_id: int | None = None
     reason: str = Field(description="Why ChangeCal did not apply it by itself.")
-    source: str = Field(description="residuals or reference_check")
+    source: str = Field(description="residuals, reference_check, or sensor (a tracked sensor "
+                        "offset that moved by more than ChangeCal applies in one update)")
     proposed_at: datetime
+    cell: str | None = Field(default=None, description="source sensor: the sensor's cell.")
+    channel: str | None = Field(default=None, description="source sensor: its channel.")
+    sensor_offset: float | None = Field(default=None, description="source sensor: applying "
+                                        "sets the sensor's applied offset to this (its tracked "
+                                        "estimate), for every mapping of the cell.")
 
 
 class DriftEpisodePublic(BaseModel):
@@ -320,9 +358,10 @@ class DriftEpisodePublic(BaseModel):
     id: int
     mapping_id: int
     status: Literal["open", "resolved", "dismissed"]
-    source: Literal["residuals", "reference_check"] = Field(
-        description="What detected it: a consistent run of residuals of learned tuples, or a "
-                    "reference check.")
+    source: Literal["residuals", "reference_check", "sensor"] = Field(
+        description="What detected it: a consistent run of residuals of learned tuples, a "
+                    "reference check, or a tracked sensor of the cell whose offset moved by "
+                    "more than ChangeCal applies in one update.")
     kind: Literal["offset", "shift", "shape"] = Field(
         description="offset: the signal moved by a constant (re-referencing fixes it); shift: "
                     "the part's position moved by a constant (a fixture moved along the "
@@ -362,7 +401,7 @@ class ReferenceCheckIn(Strict_):
     readings: Readings
 
 
-class ReferenceCheckPublic(BaseModel):
+class ReferenceCheckPublic(AppliedOffsets):
     mapping_id: int
     s_raw: float
     s_ref: float
@@ -381,6 +420,7 @@ class MappingPublic(BaseModel):
     name: str
     description: str
     task_frame: str
+    cell: str
     coordinate: Coordinate
     unit: str
     signal: str
@@ -447,10 +487,12 @@ class ReadingsAdvice(BaseModel):
                                "to send and why.")
 
 
-class EstimatePublic(ReadingsAdvice):
+class EstimatePublic(ReadingsAdvice, AppliedOffsets):
     mapping_id: int
-    s_raw: float = Field(description="The signal from the readings, before the reference.")
-    s: float = Field(description="The signal relative to the reference: s_raw - s_ref.")
+    s_raw: float = Field(description="The signal from the readings as sent, before the "
+                         "reference and the sensor offsets.")
+    s: float = Field(description="The signal relative to the reference: s_raw - offset_s - "
+                     "s_ref.")
     change_detected: bool
     x_est: float = Field(description="Estimated displacement from p_ref, in the mapping's unit.")
     p_est: float = Field(description="p_ref + x_est: where to move.")
@@ -462,6 +504,99 @@ class EstimatePublic(ReadingsAdvice):
     tuples_used: int
     revision: int
     tolerance: float
+
+
+PoseSigma = Annotated[Number, Field(ge=0)]
+
+
+class ReferenceReadingsIn(Strict_):
+    """Raw readings of a cell's sensors taken while the part stood at a known pose: a
+    reference moment (in the paper's cell: sensor 1 while the Rotation loop holds the rod at
+    p_ref). Each channel's offset is what it reads there more than its baseline."""
+
+    readings: Readings
+    mapping: Annotated[int, Field(ge=1, le=2**62)] | None = Field(
+        default=None, description="The part stands at this mapping's reference pose (x = 0): "
+        "its reference's readings, less the offsets then applied, are each channel's "
+        "baseline there. Without it: the sensor's own baseline (the first reference reading "
+        "of the channel, taken as offset 0).")
+    x_uncertainty: XUncertainty = Field(
+        default=0.0, description="How far from that pose the part may be (± in the task units "
+        "of `mapping`, e.g. the grasp's own offset in the cup): its effect on each channel the "
+        "mapping reads alone is |f'(0)| · x_uncertainty / √3, added to the readings' noise.")
+    pose_sigma: dict[Channel, PoseSigma] = Field(
+        default={}, max_length=16, description="The pose's own uncertainty per channel, in "
+        "sensor units (1 σ), instead of deriving it from x_uncertainty.")
+    note: Text = Field(default="", description="Where the part was, in words.")
+
+
+class SensorUpdatePublic(BaseModel):
+    id: int
+    at: datetime
+    kind: str = Field(description="reading, reset, undo, applied (a proposal an operator "
+                      "applied) or dismissed")
+    mapping_id: int | None = Field(description="The mapping whose reference pose the reading "
+                                   "was taken at.")
+    reading: float | None = Field(description="The combined reading.")
+    readings_used: int
+    observation: float | None = Field(description="The offset it observed: reading − baseline.")
+    variance: float | None = Field(description="The observation's variance (σ²/m + pose).")
+    z: float | None = Field(description="The innovation in σ; beyond the gate an outlier.")
+    weight: float | None
+    outlier: bool
+    step: bool = Field(description="This reading completed a run of outliers on one side: "
+                       "taken as a step of the sensor.")
+    estimate: float = Field(description="The tracked offset after it.")
+    estimate_sigma: float
+    applied_before: float
+    applied: float = Field(description="The offset applied to the cell's mappings after it.")
+    capped: bool = Field(description="The applied offset followed the estimate by only the "
+                         "most ChangeCal changes in one update.")
+    note: str
+    actor: str
+
+
+class SensorPublic(BaseModel):
+    """A physical sensor of a cell and its tracked offset."""
+
+    id: int
+    cell: str
+    channel: str
+    baseline: float = Field(description="The reading at its reference pose at offset 0.")
+    offset: float = Field(description="The offset applied to every mapping of the cell that "
+                          "reads this channel (sensor units).")
+    estimate: float = Field(description="The tracker's estimate of the offset; the applied "
+                            "offset follows it by at most `max_step` per update.")
+    sigma: float = Field(description="The estimate's standard deviation (sensor units).")
+    pending: float = Field(description="estimate − offset: what is not applied (yet).")
+    max_step: float | None = Field(description="The most the applied offset changes in one "
+                                   "update: drift_auto_max_bands × the smallest noise band "
+                                   "per unit of this channel among the mappings that read it; "
+                                   "null while no mapping reads it.")
+    noise_sigma: float | None = Field(description="σ of one reading, from the spread of "
+                                      "reference readings (at least 3 per post).")
+    readings: int = Field(description="Reference readings used so far.")
+    outliers: int
+    steps: int
+    mappings: list[int] = Field(description="The cell's mappings that read this channel.")
+    needs_operator: bool = Field(description="A larger change than max_step waits for an "
+                                 "operator on these mappings' drift episodes.")
+    created_at: datetime
+    updated_at: datetime
+    last_reading_at: datetime | None
+    history: list[SensorUpdatePublic] = Field(description="Its updates, newest first.")
+
+
+class ReferenceReadingsPublic(BaseModel):
+    cell: str
+    sensors: list[SensorPublic] = Field(description="The sensors the readings updated, with "
+                                        "the update each got first in its history.")
+
+
+class SensorResetIn(Strict_):
+    offset: Number = Field(default=0.0, description="The offset to set (sensor units; 0: the "
+                           "baseline again).")
+    reason: Annotated[str, StringConstraints(strip_whitespace=True, max_length=2000)] = ""
 
 
 class GuidanceStepPublic(BaseModel):
@@ -477,7 +612,7 @@ class GuidanceStepPublic(BaseModel):
     answered_at: datetime | None
 
 
-class AttemptPublic(ReadingsAdvice):
+class AttemptPublic(ReadingsAdvice, AppliedOffsets):
     id: int
     mapping_id: int
     state: str
@@ -561,7 +696,10 @@ class LoopUnwinding(BaseModel):
     message: str
 
 
-class LoopPublic(BaseModel):
+class LoopPublic(AppliedOffsets):
+    """A corrective loop; its readings are corrected by the sensor offsets as they stood when
+    it started (``offsets``), so that every step sees one signal."""
+
     id: int
     mapping_id: int
     status: str

@@ -38,6 +38,7 @@ from changecal.method import drift as md
 from changecal.method import readings as mr
 from changecal.method.stats import success_rates
 from changecal.models import utcnow
+from changecal.sensors import Applied, SensorOps, reference_shift
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -242,6 +243,8 @@ class CalibrationService:
         self._last_purge = datetime.min.replace(tzinfo=UTC)
         # the newest raw readings a controller sent per mapping (for "record the reference")
         self._latest: dict[int, sc.LatestReadings] = {}
+        # the sensors of the cells and their tracked offsets (changecal.sensors)
+        self.sensors = SensorOps(self)
 
     # ------------------------------------------------------------------ transactions
 
@@ -465,6 +468,13 @@ class CalibrationService:
                            f"(POST /api/v1/mappings/{mapping.id}/reference)")
         return mapping.p_ref, mapping.s_ref
 
+    def _applied(self, session: Session, mapping: m.Mapping) -> Applied:
+        """The sensor offsets to take out of the mapping's readings now, relative to its
+        current reference (``changecal.sensors``)."""
+        ref = (repo.get_reference(session, reference_id=mapping.reference_id)
+               if mapping.reference_id else None)
+        return self.sensors.applied(session, mapping, ref)
+
     @staticmethod
     def _require_case(mapping: m.Mapping, *, loop: bool) -> None:
         if loop and not mapping.motion_alters_signal:
@@ -493,7 +503,10 @@ class CalibrationService:
         if (measured_with is not None and mapping.s_ref is not None
                 and measured_with.id != mapping.reference_id
                 and measured_with.position == mapping.p_ref):
-            s = s + measured_with.s_ref - mapping.s_ref
+            current = repo.get_reference(session, reference_id=mapping.reference_id)
+            s = s + measured_with.s_ref - mapping.s_ref + (
+                reference_shift(mapping, measured_with.offsets, current.offsets)
+                if current is not None else 0.0)
             note = (note + " " if note else "") + (
                 f"s converted from reference #{measured_with.id} to #{mapping.reference_id}")
         row = m.CalibrationTuple(
@@ -664,6 +677,14 @@ class CalibrationService:
             if ep.proposal is None:
                 raise Conflict(f"drift episode {ep.id} proposes nothing to apply")
             prop = dict(ep.proposal)
+            if prop.get("source") == "sensor":   # a sensor's offset: for the whole cell
+                self.sensors.apply_proposal(session, episode=ep, mapping=mapping,
+                                            reason=reason, at=now, actor=actor)
+                self._event(session, at=now, actor=actor, kind="drift.applied",
+                            mapping_id=mapping.id, subject="drift", subject_id=ep.id,
+                            offset_s=prop["offset_s"], x_shift=None, reason=reason,
+                            cell=prop.get("cell"), channel=prop.get("channel"))
+                return self._episode_public(ep, mapping.unit)
             ep.proposal = None
             if prop.get("x_shift") is not None:
                 ep.kind = "shift"
@@ -693,9 +714,16 @@ class CalibrationService:
         if old is None or mapping.s_ref is None:
             self._episode_action(episode, at, "reported", "no reference to move: record one")
             return
+        # the sensor offsets it is relative to: the old reference's, so that only the offset
+        # measured is added; with readings, the offsets now (and s_ref shifted by what they
+        # changed since), so that its readings are those of the pose at the offsets it names
+        offsets, shift = dict(old.offsets or {}), 0.0
+        if readings:
+            offsets = self.sensors.snapshot(session, mapping.cell)
+            shift = reference_shift(mapping, old.offsets, offsets)
         new = m.Reference(mapping_id=mapping.id, position=old.position,
                           readings=readings if readings is not None else {},
-                          s_ref=_finite(old.s_ref + offset_s, "s_ref"),
+                          s_ref=_finite(old.s_ref + offset_s + shift, "s_ref"), offsets=offsets,
                           note=f"drift episode {episode.id}: s_ref {old.s_ref:.4g} "
                                f"{offset_s:+.4g}" + ("" if readings else " (derived from the "
                                                      "residuals, no readings)"),
@@ -848,6 +876,8 @@ class CalibrationService:
             "reference_check": f"Drift detected by a reference check: the sensor reads "
                                f"{ep.offset_s:+.3g} away from the reference "
                                f"({ep.offset_x:+.3g} {unit})",
+            "sensor": f"A tracked sensor of the cell moved by {ep.offset_s:+.3g} of this "
+                      f"signal in one update ({ep.offset_x:+.3g} {unit})",
         }[ep.source]
         def sentence(text: str) -> str:
             return text[:1].upper() + text[1:].rstrip(".") + "."
@@ -888,6 +918,8 @@ class CalibrationService:
             mapping = repo.get_mapping(session, mapping_id=ep.mapping_id, include_deleted=True)
             if ep.status != "open":
                 raise Conflict(f"drift episode {ep.id} is {ep.status} already")
+            sensor_proposal = (ep.proposal if (ep.proposal or {}).get("source") == "sensor"
+                               else None)
             ep.status, ep.resolved_at = "dismissed", now
             ep.proposal = None
             ep.resolution = reason or "dismissed by a person"
@@ -898,6 +930,9 @@ class CalibrationService:
             repo.bump_revision(session, mapping=mapping, at=now)
             self._event(session, at=now, actor=actor, kind="drift.dismissed",
                         mapping_id=mapping.id, subject="drift", subject_id=ep.id, reason=reason)
+            if sensor_proposal is not None:
+                self.sensors.dismissed(session, proposal=sensor_proposal, episode_id=ep.id,
+                                       reason=reason, at=now, actor=actor)
             return self._episode_public(ep, mapping.unit)
 
         return self._write(actor=actor, idem=idem, out=sc.DriftEpisodePublic, work=work)
@@ -914,7 +949,8 @@ class CalibrationService:
             combined, s_raw = self._combined(mapping, raw_readings)
             readings = combined.values
             _, s_ref = self._require_reference(mapping)
-            offset = _finite(s_raw - s_ref, "readings")
+            applied = self._applied(session, mapping)
+            offset = _finite(s_raw - applied.offset_s - s_ref, "readings")
             fn = self._fitted(session, mapping)
             offset_x = md.size_in_task_units(fn, offset, lo=mapping.range_lo, hi=mapping.range_hi)
             within = abs(offset) <= mapping.noise_band
@@ -960,7 +996,7 @@ class CalibrationService:
             return sc.ReferenceCheckPublic(
                 mapping_id=mapping.id, s_raw=s_raw, s_ref=s_ref, offset=offset, offset_x=offset_x,
                 within_noise_band=within, re_referenced=re_referenced,
-                readings_used=combined.used, episode=episode)
+                readings_used=combined.used, episode=episode, **applied.public())
 
         return self._write(actor=actor, idem=idem, out=sc.ReferenceCheckPublic, work=work)
 
@@ -1085,6 +1121,8 @@ class CalibrationService:
                 assert ref is not None
                 row.s_ref = self._signal(row, {c: ref.readings[c] for c in
                                                _expression(row.signal).channels})
+            if before["cell"] != row.cell and row.reference_id:
+                self._moved_cell(session, row, before["cell"], now=now, actor=actor)
             after = self._config_json(row)
             diff = {k: {"from": before[k], "to": after[k]} for k in after if before[k] != after[k]}
             if diff:
@@ -1095,6 +1133,22 @@ class CalibrationService:
             return self._mapping_public(session, [row])[0]
 
         return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
+
+    def _moved_cell(self, session: Session, row: m.Mapping, old_cell: str, *, now: datetime,
+                    actor: str) -> None:
+        """The mapping's channels name another cell's sensors now: its reference goes on (same
+        position and s_ref, derived, no readings) relative to the new cell's offsets as they
+        stand, so only their later changes apply."""
+        ref = m.Reference(mapping_id=row.id, position=row.p_ref, readings={}, s_ref=row.s_ref,
+                          offsets=self.sensors.snapshot(session, row.cell),
+                          note=f"the mapping moved from cell '{old_cell}' to '{row.cell}' "
+                               "(derived, no readings)", actor=actor, recorded_at=now)
+        session.add(ref)
+        session.flush()
+        row.reference_id = ref.id
+        self._event(session, at=now, actor=actor, kind="reference.recorded", mapping_id=row.id,
+                    subject="reference", subject_id=ref.id, position=ref.position,
+                    s_ref=ref.s_ref, offsets=ref.offsets, moved_from_cell=old_cell)
 
     def delete_mapping(self, mapping_id: int, *, actor: str,
                        idem: IdempotencyKey | None = None) -> sc.MappingPublic:
@@ -1116,7 +1170,8 @@ class CalibrationService:
             combined, s_ref = self._combined(row, body.readings)
             ref = m.Reference(mapping_id=row.id, position=body.position,
                               readings=combined.values, readings_used=combined.used,
-                              noise_sigma=combined.sigma_one, s_ref=s_ref, note=body.note,
+                              noise_sigma=combined.sigma_one, s_ref=s_ref,
+                              offsets=self.sensors.snapshot(session, row.cell), note=body.note,
                               actor=actor, recorded_at=now)
             session.add(ref)
             session.flush()
@@ -1148,7 +1203,8 @@ class CalibrationService:
         combined, s_raw = self._combined(mapping, readings)
         self._saw(mapping, combined.values, source)  # also before the first reference exists
         p_ref, s_ref = self._require_reference(mapping)
-        s = _finite(s_raw - s_ref, "readings")
+        applied = self._applied(session, mapping)
+        s = _finite(s_raw - applied.offset_s - s_ref, "readings")
         fn = self._fitted(session, mapping)
         est = method.estimate(fn, s, noise_band=mapping.noise_band, lo=mapping.range_lo,
                               hi=mapping.range_hi)
@@ -1160,6 +1216,7 @@ class CalibrationService:
             estimator=fn.kind, tuples_used=fn.n_tuples,
             revision=mapping.revision, tolerance=mapping.tolerance,
             readings_used=combined.used, readings_advised=advice.advised, advice=advice.message,
+            **applied.public(),
         ), combined
 
     def estimate(self, mapping_id: int, readings: dict[str, Any]) -> sc.EstimatePublic:
@@ -1191,6 +1248,7 @@ class CalibrationService:
             measured_offset=row.measured_offset, readings_used=row.readings_used,
             readings_advised=row.readings_advised, advice=row.advice,
             right_first_time=row.right_first_time, reason=row.reason, tuple_id=tuple_id,
+            **Applied.from_json(row.offsets, row.reference_id).public(),
             steps=[sc.GuidanceStepPublic.model_validate(st, from_attributes=True)
                    for st in row.steps],
             actor=row.actor, created_at=row.created_at, updated_at=row.updated_at,
@@ -1212,7 +1270,8 @@ class CalibrationService:
                 readings_used=est.readings_used, readings_advised=est.readings_advised,
                 advice=est.advice, s_act=est.s,
                 x_est=est.x_est, clamped=est.clamped, expected_error=est.expected_error,
-                check_by=mapping.check_by, reference_id=mapping.reference_id, actor=actor,
+                check_by=mapping.check_by, reference_id=mapping.reference_id,
+                offsets={"offsets": est.offsets, "offset_s": est.offset_s}, actor=actor,
                 created_at=now, updated_at=now,
             )
             session.add(row)
@@ -1411,6 +1470,7 @@ class CalibrationService:
                        if row.unwinding is not None else None),
             tuples_dropped=len((row.unwinding or {}).get("dropped") or ()),
             drift_episode_id=row.drift_episode_id,
+            **Applied.from_json(row.offsets, row.reference_id).public(),
             actor=row.actor, created_at=row.created_at,
             updated_at=row.updated_at, finished_at=row.finished_at,
         )
@@ -1480,12 +1540,15 @@ class CalibrationService:
             readings = combined.values
             self._saw(mapping, readings, "corrective_loop")
             _, s_ref = self._require_reference(mapping)
-            s0 = _finite(s_raw - s_ref, "readings")
+            # the offsets are pinned for the whole loop: its Secant steps see one signal
+            applied = self._applied(session, mapping)
+            s0 = _finite(s_raw - applied.offset_s - s_ref, "readings")
             step = method.start_loop(s0, self._inverse(session, mapping),
                                      self._loop_config(mapping))
             row = m.CorrectiveLoop(mapping_id=mapping.id, status=step.state.status, state={},
-                                   moves=0, reference_id=mapping.reference_id, actor=actor,
-                                   created_at=now, updated_at=now)
+                                   moves=0, reference_id=mapping.reference_id,
+                                   offsets=applied.to_json(), actor=actor, created_at=now,
+                                   updated_at=now)
             session.add(row)
             session.flush()
             self._event(session, at=now, actor=actor, kind="loop.started", mapping_id=mapping.id,
@@ -1514,7 +1577,8 @@ class CalibrationService:
             s_ref = ref.s_ref if ref else 0.0
             combined, s_raw = self._combined(mapping, raw_readings)
             readings = combined.values
-            s = _finite(s_raw - s_ref, "readings")
+            offset_s = Applied.from_json(row.offsets, row.reference_id).offset_s
+            s = _finite(s_raw - offset_s - s_ref, "readings")
             self._saw(mapping, readings, "corrective_loop")
             correction = sum(st.move or 0.0 for st in row.steps)
             state = method.LoopState.from_dict(row.state)
@@ -1592,7 +1656,8 @@ class CalibrationService:
             errors: list[tuple[str, str]] = []
             for i, item in enumerate(body.tuples):
                 try:
-                    values.append(self._seed_value(mapping, item, f"tuples.{i}"))
+                    values.append(self._seed_value(mapping, item, f"tuples.{i}",
+                                                   self._applied(session, mapping)))
                 except Invalid as exc:
                     errors.extend(exc.errors)
             if errors:
@@ -1615,8 +1680,8 @@ class CalibrationService:
 
         return self._write(actor=actor, idem=idem, out=sc.TupleImportResult, work=work)
 
-    def _seed_value(self, mapping: m.Mapping, item: sc.TupleCreate,
-                    where: str) -> tuple[float, float, float, str]:
+    def _seed_value(self, mapping: m.Mapping, item: sc.TupleCreate, where: str,
+                    applied: Applied) -> tuple[float, float, float, str]:
         """(x, s, x_uncertainty, note) of one seed tuple, or Invalid naming the field."""
         if (item.s is None) == (item.readings is None):
             raise Invalid("give either s (relative signal) or readings, not both or neither",
@@ -1628,7 +1693,8 @@ class CalibrationService:
             if mapping.s_ref is None:
                 raise Invalid("raw readings need a recorded reference; give s instead",
                               field=f"{where}.readings")
-            s = self._combined(mapping, item.readings, f"{where}.readings")[1] - mapping.s_ref
+            s = (self._combined(mapping, item.readings, f"{where}.readings")[1]
+                 - applied.offset_s - mapping.s_ref)
         else:
             assert item.s is not None
             s = item.s

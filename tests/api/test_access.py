@@ -59,6 +59,10 @@ MATRIX: dict[tuple[str, str], str | None] = {
     ("GET", "/events"): "viewer",
     ("GET", "/mappings/{mapping_id}/stats"): "viewer",
     ("GET", "/events/stream"): "viewer",
+    ("POST", "/cells/{cell}/reference-readings"): "controller",
+    ("GET", "/cells/{cell}/sensors"): "viewer",
+    ("POST", "/cells/{cell}/sensors/{channel}/reset"): "operator",
+    ("POST", "/cells/{cell}/sensors/{channel}/reset/undo"): "operator",
     ("GET", "/tokens"): "admin",
     ("POST", "/tokens"): "admin",
     ("DELETE", "/tokens/{token_id}"): "admin",
@@ -77,6 +81,9 @@ BODIES = {
     "/tuples": {"x": 1.0, "s": 1.0},
     "/import": {"tuples": [{"x": 1.0, "s": 1.0}]},
     "/tokens": {"name": "t", "role": "viewer"},
+    "/reference-readings": {"readings": {"sensor1": 1.0}},
+    "/reset": {"offset": 0.0},
+    "/undo": {},
 }
 
 
@@ -125,7 +132,8 @@ def test_role_matrix(secured):
     tup = client.post(f"{API}/mappings/{d['id']}/tuples", json=BODIES["/tuples"],
                       headers=admin).json()
     ids = {"mapping_id": d["id"], "attempt_id": attempt["id"], "loop_id": 999,
-           "tuple_id": tup["id"], "token_id": 999, "episode_id": 999}
+           "tuple_id": tup["id"], "token_id": 999, "episode_id": 999,
+           "cell": d["cell"], "channel": "sensor1"}
     unauthorized_successes = []
     for (method, path), least in MATRIX.items():
         if path == "/events/stream":
