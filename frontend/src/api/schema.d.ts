@@ -120,6 +120,91 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/cells/{cell}/reference-readings": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Post Reference Readings
+         * @description Raw readings of the cell's sensors taken while the part stood at a known pose (a
+         *     reference moment): each channel's tracked offset is updated, and the offset applied to
+         *     every mapping of the cell that reads it follows it (by at most `max_step` per update; a
+         *     larger change waits for an operator on those mappings' drift episodes).
+         */
+        post: operations["post_reference_readings"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/cells/{cell}/sensors": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Sensors
+         * @description The cell's tracked sensors: the applied offset, the tracker's estimate and its
+         *     uncertainty, and their history. 404 for a cell with no mapping and no sensor.
+         */
+        get: operations["list_sensors"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/cells/{cell}/sensors/{channel}/reset": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Reset Sensor
+         * @description Set the sensor's offset (0: its baseline again) for every mapping of the cell; the
+         *     tracker starts afresh there. Undo with `POST .../reset/undo`.
+         */
+        post: operations["reset_sensor"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/cells/{cell}/sensors/{channel}/reset/undo": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Undo Sensor Reset
+         * @description Put the sensor back as it stood before its newest reset not undone yet. 409 if none.
+         */
+        post: operations["undo_sensor_reset"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/drift/{episode_id}/apply": {
         parameters: {
             query?: never;
@@ -802,6 +887,20 @@ export interface components {
              * @description What the controller (or a person) does next.
              */
             next_action: string;
+            /**
+             * Offset S
+             * @description What the offsets moved the signal by (signal units): Σ coefficient × offset.
+             * @default 0
+             */
+            offset_s: number;
+            /**
+             * Offsets
+             * @description Per tracked channel of the signal: its applied offset now minus the one when the reference was recorded, subtracted from the readings (sensor units). Empty: no channel of the signal is tracked.
+             * @default {}
+             */
+            offsets: {
+                [key: string]: number;
+            };
             /** P Est */
             p_est: number;
             /** Readings */
@@ -820,6 +919,11 @@ export interface components {
             readings_used: number;
             /** Reason */
             reason: string | null;
+            /**
+             * Reference Id
+             * @description The reference (its s_ref and its offsets) the signal was taken against.
+             */
+            reference_id?: number | null;
             /** Right First Time */
             right_first_time: boolean | null;
             /** S Act */
@@ -1001,10 +1105,10 @@ export interface components {
             since_tuple_id: number | null;
             /**
              * Source
-             * @description What detected it: a consistent run of residuals of learned tuples, or a reference check.
+             * @description What detected it: a consistent run of residuals of learned tuples, a reference check, or a tracked sensor of the cell whose offset moved by more than ChangeCal applies in one update.
              * @enum {string}
              */
-            source: "residuals" | "reference_check";
+            source: "residuals" | "reference_check" | "sensor";
             /**
              * Statistic
              * @description The CUSUM sum that crossed the threshold, in σ.
@@ -1023,6 +1127,16 @@ export interface components {
          * @description A re-reference that was not made automatically, and why.
          */
         DriftProposal: {
+            /**
+             * Cell
+             * @description source sensor: the sensor's cell.
+             */
+            cell?: string | null;
+            /**
+             * Channel
+             * @description source sensor: its channel.
+             */
+            channel?: string | null;
             /**
              * Offset S
              * @description Move s_ref by this (signal units).
@@ -1043,11 +1157,16 @@ export interface components {
              * @description Why ChangeCal did not apply it by itself.
              */
             reason: string;
+            /**
+             * Sensor Offset
+             * @description source sensor: applying sets the sensor's applied offset to this (its tracked estimate), for every mapping of the cell.
+             */
+            sensor_offset?: number | null;
             /** Since Tuple Id */
             since_tuple_id?: number | null;
             /**
              * Source
-             * @description residuals or reference_check
+             * @description residuals, reference_check, or sensor (a tracked sensor offset that moved by more than ChangeCal applies in one update)
              */
             source: string;
             /**
@@ -1109,6 +1228,20 @@ export interface components {
             /** Mapping Id */
             mapping_id: number;
             /**
+             * Offset S
+             * @description What the offsets moved the signal by (signal units): Σ coefficient × offset.
+             * @default 0
+             */
+            offset_s: number;
+            /**
+             * Offsets
+             * @description Per tracked channel of the signal: its applied offset now minus the one when the reference was recorded, subtracted from the readings (sensor units). Empty: no channel of the signal is tracked.
+             * @default {}
+             */
+            offsets: {
+                [key: string]: number;
+            };
+            /**
              * P Est
              * @description p_ref + x_est: where to move.
              */
@@ -1123,16 +1256,21 @@ export interface components {
              * @description Readings per channel the estimate combined (the fewest of any channel).
              */
             readings_used: number;
+            /**
+             * Reference Id
+             * @description The reference (its s_ref and its offsets) the signal was taken against.
+             */
+            reference_id?: number | null;
             /** Revision */
             revision: number;
             /**
              * S
-             * @description The signal relative to the reference: s_raw - s_ref.
+             * @description The signal relative to the reference: s_raw - offset_s - s_ref.
              */
             s: number;
             /**
              * S Raw
-             * @description The signal from the readings, before the reference.
+             * @description The signal from the readings as sent, before the reference and the sensor offsets.
              */
             s_raw: number;
             /** Tolerance */
@@ -1262,7 +1400,11 @@ export interface components {
              */
             source: string;
         };
-        /** LoopPublic */
+        /**
+         * LoopPublic
+         * @description A corrective loop; its readings are corrected by the sensor offsets as they stood when
+         *     it started (``offsets``), so that every step sees one signal.
+         */
         LoopPublic: {
             /** Actor */
             actor: string;
@@ -1296,8 +1438,27 @@ export interface components {
             move: number | null;
             /** Moves */
             moves: number;
+            /**
+             * Offset S
+             * @description What the offsets moved the signal by (signal units): Σ coefficient × offset.
+             * @default 0
+             */
+            offset_s: number;
+            /**
+             * Offsets
+             * @description Per tracked channel of the signal: its applied offset now minus the one when the reference was recorded, subtracted from the readings (sensor units). Empty: no channel of the signal is tracked.
+             * @default {}
+             */
+            offsets: {
+                [key: string]: number;
+            };
             /** Reason */
             reason: string | null;
+            /**
+             * Reference Id
+             * @description The reference (its s_ref and its offsets) the signal was taken against.
+             */
+            reference_id?: number | null;
             /** Status */
             status: string;
             /** Steps */
@@ -1392,6 +1553,12 @@ export interface components {
          * @description A new mapping: every parameter of the paper's Table 2, plus how ChangeCal estimates.
          */
         MappingCreate: {
+            /**
+             * Cell
+             * @description The cell whose physical sensors the signal's channels name (e.g. `cell-3`): a sensor's tracked offset applies to every mapping of its cell that reads it, and to no other. No "/".
+             * @default default
+             */
+            cell: string;
             /** @default sensor */
             check_by: components["schemas"]["CheckBy"];
             /**
@@ -1485,6 +1652,8 @@ export interface components {
              * @enum {string}
              */
             case: "estimate" | "corrective_loop";
+            /** Cell */
+            cell: string;
             /** Channels */
             channels: string[];
             check_by: components["schemas"]["CheckBy"];
@@ -1582,6 +1751,11 @@ export interface components {
          *     (The fields default to None only to tell "left out" apart; the schema does not allow null.)
          */
         MappingUpdate: {
+            /**
+             * Cell
+             * @description The cell whose physical sensors the signal's channels name (e.g. `cell-3`): a sensor's tracked offset applies to every mapping of its cell that reads it, and to no other. No "/".
+             */
+            cell?: string;
             check_by?: components["schemas"]["CheckBy"];
             /** Confirm Positions */
             confirm_positions?: boolean;
@@ -1716,10 +1890,24 @@ export interface components {
              */
             offset: number;
             /**
+             * Offset S
+             * @description What the offsets moved the signal by (signal units): Σ coefficient × offset.
+             * @default 0
+             */
+            offset_s: number;
+            /**
              * Offset X
              * @description Where the current function would place the part for this offset, in task units (0 when nothing drifted).
              */
             offset_x: number;
+            /**
+             * Offsets
+             * @description Per tracked channel of the signal: its applied offset now minus the one when the reference was recorded, subtracted from the readings (sensor units). Empty: no channel of the signal is tracked.
+             * @default {}
+             */
+            offsets: {
+                [key: string]: number;
+            };
             /** Re Referenced */
             re_referenced: boolean;
             /**
@@ -1728,6 +1916,11 @@ export interface components {
              * @default 1
              */
             readings_used: number;
+            /**
+             * Reference Id
+             * @description The reference (its s_ref and its offsets) the signal was taken against.
+             */
+            reference_id?: number | null;
             /** S Raw */
             s_raw: number;
             /** S Ref */
@@ -1781,6 +1974,14 @@ export interface components {
             noise_sigma?: number | null;
             /** Note */
             note: string;
+            /**
+             * Offsets
+             * @description The applied offset of each tracked sensor of the cell when it was recorded; later answers subtract only what changed since.
+             * @default {}
+             */
+            offsets: {
+                [key: string]: number;
+            };
             /** Position */
             position: number;
             /**
@@ -1805,10 +2006,242 @@ export interface components {
             s_ref: number;
         };
         /**
+         * ReferenceReadingsIn
+         * @description Raw readings of a cell's sensors taken while the part stood at a known pose: a
+         *     reference moment (in the paper's cell: sensor 1 while the Rotation loop holds the rod at
+         *     p_ref). Each channel's offset is what it reads there more than its baseline.
+         */
+        ReferenceReadingsIn: {
+            /**
+             * Mapping
+             * @description The part stands at this mapping's reference pose (x = 0): its reference's readings, less the offsets then applied, are each channel's baseline there. Without it: the sensor's own baseline (the first reference reading of the channel, taken as offset 0).
+             */
+            mapping?: number | null;
+            /**
+             * Note
+             * @description Where the part was, in words.
+             * @default
+             */
+            note: string;
+            /**
+             * Pose Sigma
+             * @description The pose's own uncertainty per channel, in sensor units (1 σ), instead of deriving it from x_uncertainty.
+             * @default {}
+             */
+            pose_sigma: {
+                [key: string]: number;
+            };
+            /**
+             * Readings
+             * @description Raw readings by channel name: one number, or a list of 1 to 100 readings of the channel (combined robustly by the service), e.g. {"sensor1": [512, 509, 515], "sensor2": 498}.
+             * @example {
+             *       "sensor1": 512,
+             *       "sensor2": 498
+             *     }
+             * @example {
+             *       "sensor1": [
+             *         512,
+             *         509,
+             *         515
+             *       ]
+             *     }
+             */
+            readings: {
+                [key: string]: number | number[];
+            };
+            /**
+             * X Uncertainty
+             * @description How far from that pose the part may be (± in the task units of `mapping`, e.g. the grasp's own offset in the cup): its effect on each channel the mapping reads alone is |f'(0)| · x_uncertainty / √3, added to the readings' noise.
+             * @default 0
+             */
+            x_uncertainty: number;
+        };
+        /** ReferenceReadingsPublic */
+        ReferenceReadingsPublic: {
+            /** Cell */
+            cell: string;
+            /**
+             * Sensors
+             * @description The sensors the readings updated, with the update each got first in its history.
+             */
+            sensors: components["schemas"]["SensorPublic"][];
+        };
+        /**
          * Role
          * @enum {string}
          */
         Role: "viewer" | "controller" | "operator" | "admin";
+        /**
+         * SensorPublic
+         * @description A physical sensor of a cell and its tracked offset.
+         */
+        SensorPublic: {
+            /**
+             * Baseline
+             * @description The reading at its reference pose at offset 0.
+             */
+            baseline: number;
+            /** Cell */
+            cell: string;
+            /** Channel */
+            channel: string;
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /**
+             * Estimate
+             * @description The tracker's estimate of the offset; the applied offset follows it by at most `max_step` per update.
+             */
+            estimate: number;
+            /**
+             * History
+             * @description Its updates, newest first.
+             */
+            history: components["schemas"]["SensorUpdatePublic"][];
+            /** Id */
+            id: number;
+            /** Last Reading At */
+            last_reading_at: string | null;
+            /**
+             * Mappings
+             * @description The cell's mappings that read this channel.
+             */
+            mappings: number[];
+            /**
+             * Max Step
+             * @description The most the applied offset changes in one update: drift_auto_max_bands × the smallest noise band per unit of this channel among the mappings that read it; null while no mapping reads it.
+             */
+            max_step: number | null;
+            /**
+             * Needs Operator
+             * @description A larger change than max_step waits for an operator on these mappings' drift episodes.
+             */
+            needs_operator: boolean;
+            /**
+             * Noise Sigma
+             * @description σ of one reading, from the spread of reference readings (at least 3 per post).
+             */
+            noise_sigma: number | null;
+            /**
+             * Offset
+             * @description The offset applied to every mapping of the cell that reads this channel (sensor units).
+             */
+            offset: number;
+            /** Outliers */
+            outliers: number;
+            /**
+             * Pending
+             * @description estimate − offset: what is not applied (yet).
+             */
+            pending: number;
+            /**
+             * Readings
+             * @description Reference readings used so far.
+             */
+            readings: number;
+            /**
+             * Sigma
+             * @description The estimate's standard deviation (sensor units).
+             */
+            sigma: number;
+            /** Steps */
+            steps: number;
+            /**
+             * Updated At
+             * Format: date-time
+             */
+            updated_at: string;
+        };
+        /** SensorResetIn */
+        SensorResetIn: {
+            /**
+             * Offset
+             * @description The offset to set (sensor units; 0: the baseline again).
+             * @default 0
+             */
+            offset: number;
+            /**
+             * Reason
+             * @default
+             */
+            reason: string;
+        };
+        /** SensorUpdatePublic */
+        SensorUpdatePublic: {
+            /** Actor */
+            actor: string;
+            /**
+             * Applied
+             * @description The offset applied to the cell's mappings after it.
+             */
+            applied: number;
+            /** Applied Before */
+            applied_before: number;
+            /**
+             * At
+             * Format: date-time
+             */
+            at: string;
+            /**
+             * Capped
+             * @description The applied offset followed the estimate by only the most ChangeCal changes in one update.
+             */
+            capped: boolean;
+            /**
+             * Estimate
+             * @description The tracked offset after it.
+             */
+            estimate: number;
+            /** Estimate Sigma */
+            estimate_sigma: number;
+            /** Id */
+            id: number;
+            /**
+             * Kind
+             * @description reading, reset, undo, applied (a proposal an operator applied) or dismissed
+             */
+            kind: string;
+            /**
+             * Mapping Id
+             * @description The mapping whose reference pose the reading was taken at.
+             */
+            mapping_id: number | null;
+            /** Note */
+            note: string;
+            /**
+             * Observation
+             * @description The offset it observed: reading − baseline.
+             */
+            observation: number | null;
+            /** Outlier */
+            outlier: boolean;
+            /**
+             * Reading
+             * @description The combined reading.
+             */
+            reading: number | null;
+            /** Readings Used */
+            readings_used: number;
+            /**
+             * Step
+             * @description This reading completed a run of outliers on one side: taken as a step of the sensor.
+             */
+            step: boolean;
+            /**
+             * Variance
+             * @description The observation's variance (σ²/m + pose).
+             */
+            variance: number | null;
+            /** Weight */
+            weight: number | null;
+            /**
+             * Z
+             * @description The innovation in σ; beyond the gate an outlier.
+             */
+            z: number | null;
+        };
         /** ServiceInfo */
         ServiceInfo: {
             /** Database */
@@ -2468,6 +2901,342 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AttemptPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    post_reference_readings: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The cell's name (a mapping's `cell`). */
+                cell: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReferenceReadingsIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ReferenceReadingsPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    list_sensors: {
+        parameters: {
+            query?: {
+                /** @description Updates listed per sensor, newest first. */
+                history?: number;
+            };
+            header?: never;
+            path: {
+                /** @description The cell's name (a mapping's `cell`). */
+                cell: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SensorPublic"][];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    reset_sensor: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The cell's name (a mapping's `cell`). */
+                cell: string;
+                /** @description The channel, as the signals name it. */
+                channel: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["SensorResetIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SensorPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    undo_sensor_reset: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The cell's name (a mapping's `cell`). */
+                cell: string;
+                /** @description The channel, as the signals name it. */
+                channel: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReasonIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SensorPublic"];
                 };
             };
             /** @description No or unknown API token */
