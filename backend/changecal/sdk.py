@@ -41,6 +41,15 @@ Several readings per channel: send a list per channel (``{"sensor1": [512, 509, 
 noise from their spread. ``att.readings_advised`` / ``att.advice`` say when more readings
 would make the estimate good enough for the mapping's ``tolerance``.
 
+Sensor offsets: a mapping's channels are the physical sensors of its ``cell``. Whenever the
+part stands at a known pose (a reference moment: e.g. the rod held at ``p_ref`` while the
+Rotation loop runs), post the raw readings there; the service tracks each sensor's offset and
+applies it to every mapping of the cell that reads it (each answer says which: ``offsets``)::
+
+    cc.reference_readings("cell-3", {"sensor1": readings}, mapping="Distance",
+                          x_uncertainty=10.0, note="rod held at p_ref")
+    cc.sensors("cell-3")                            # offsets, uncertainty, history
+
 A right guess where the controller can measure the remaining offset (a second sensor, the
 gripper): ``att.right(measured_offset=-2.5)`` learns ``x_est - 2.5`` exactly; a plain
 ``att.right()`` learns "within the tolerance of x_est".
@@ -95,6 +104,8 @@ __all__ = [
     "Outcome",
     "Stats",
     "Event",
+    "Sensor",
+    "SensorUpdate",
     # errors
     "ChangeCalError",
     "FieldError",
@@ -293,6 +304,9 @@ class ReferenceCheck:
     re_referenced: bool
     readings_used: int = 1
     episode: DriftEpisode | None = None
+    reference_id: int | None = None
+    offsets: dict[str, float] = field(default_factory=dict)
+    offset_s: float = 0.0
 
     @classmethod
     def from_json(cls, data: _MappingABC[str, Any]) -> ReferenceCheck:
@@ -313,6 +327,7 @@ class Reference:
     recorded_at: datetime | None = None
     readings_used: int = 1
     noise_sigma: float | None = None
+    offsets: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -332,6 +347,7 @@ class Mapping:
     channels: tuple[str, ...] = ()
     description: str = ""
     task_frame: str = "world"
+    cell: str = "default"
     estimator: str = "pchip"
     initial_slope: float = 1.0
     check_by: str = "sensor"
@@ -389,6 +405,9 @@ class Estimate:
     readings_used: int = 1
     readings_advised: int = 1
     advice: str | None = None
+    reference_id: int | None = None
+    offsets: dict[str, float] = field(default_factory=dict)
+    offset_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -433,6 +452,9 @@ class AttemptInfo:
     right_first_time: bool | None = None
     reason: str | None = None
     tuple_id: int | None = None
+    reference_id: int | None = None
+    offsets: dict[str, float] = field(default_factory=dict)
+    offset_s: float = 0.0
     steps: tuple[GuidanceStep, ...] = ()
     actor: str = ""
     created_at: datetime | None = None
@@ -477,6 +499,9 @@ class LoopInfo:
     tuples_learned: int
     reason: str | None = None
     message: str | None = None
+    reference_id: int | None = None
+    offsets: dict[str, float] = field(default_factory=dict)
+    offset_s: float = 0.0
     steps: tuple[LoopStep, ...] = ()
     actor: str = ""
     created_at: datetime | None = None
@@ -486,6 +511,61 @@ class LoopInfo:
     @classmethod
     def from_json(cls, data: _MappingABC[str, Any]) -> LoopInfo:
         return _build(cls, data, steps=lambda xs: tuple(_build(LoopStep, s) for s in xs))
+
+
+@dataclass(frozen=True)
+class SensorUpdate:
+    """One change of a sensor's tracked offset (a reference reading, a reset, …)."""
+
+    id: int
+    at: datetime | None
+    kind: str
+    estimate: float
+    estimate_sigma: float
+    applied_before: float
+    applied: float
+    capped: bool = False
+    mapping_id: int | None = None
+    reading: float | None = None
+    readings_used: int = 0
+    observation: float | None = None
+    variance: float | None = None
+    z: float | None = None
+    weight: float | None = None
+    outlier: bool = False
+    step: bool = False
+    note: str = ""
+    actor: str = ""
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """A physical sensor of a cell: the offset applied to the cell's mappings that read it,
+    the tracker's estimate (``estimate`` ± ``sigma``) and its history (newest first)."""
+
+    id: int
+    cell: str
+    channel: str
+    baseline: float
+    offset: float
+    estimate: float
+    sigma: float
+    pending: float = 0.0
+    max_step: float | None = None
+    noise_sigma: float | None = None
+    readings: int = 0
+    outliers: int = 0
+    steps: int = 0
+    mappings: tuple[int, ...] = ()
+    needs_operator: bool = False
+    created_at: datetime | None = None
+    updated_at: datetime | None = None
+    last_reading_at: datetime | None = None
+    history: tuple[SensorUpdate, ...] = ()
+
+    @classmethod
+    def from_json(cls, data: _MappingABC[str, Any]) -> Sensor:
+        return _build(cls, data, history=lambda xs: tuple(_build(SensorUpdate, u) for u in xs))
 
 
 @dataclass(frozen=True)
@@ -669,6 +749,11 @@ class Attempt:
     def advice(self) -> str | None:
         """What to send next time, when fewer readings were sent than advised."""
         return self._info.advice
+
+    @property
+    def offsets(self) -> dict[str, float]:
+        """The tracked sensor offsets taken out of the readings (since the reference)."""
+        return dict(self._info.offsets)
 
     @property
     def next_action(self) -> str:
@@ -1122,6 +1207,51 @@ class ChangeCal:
         eid = episode.id if isinstance(episode, DriftEpisode) else int(episode)
         return DriftEpisode.from_json(
             self._request("POST", f"/drift/{eid}/dismiss", json={"reason": reason}))
+
+    def apply_drift(self, episode: DriftEpisode | int, reason: str = "") -> DriftEpisode:
+        """Apply what an open drift episode proposes (an operator's token): a re-reference, or
+        a sensor's tracked offset for the whole cell."""
+        eid = episode.id if isinstance(episode, DriftEpisode) else int(episode)
+        return DriftEpisode.from_json(
+            self._request("POST", f"/drift/{eid}/apply", json={"reason": reason}))
+
+    # ------------------------------------------------------------------ sensors of a cell
+
+    def reference_readings(self, cell: str, readings: Readings, *,
+                           mapping: MappingRef | None = None, x_uncertainty: float = 0.0,
+                           pose_sigma: _MappingABC[str, float] | None = None,
+                           note: str = "") -> list[Sensor]:
+        """Raw readings of ``cell``'s sensors taken while the part stood at a known pose (a
+        reference moment): ``mapping``'s reference pose (its reference readings are each
+        channel's baseline there), within ``± x_uncertainty`` in its task units, or with the
+        pose's own σ per channel (``pose_sigma``, sensor units). Each channel's tracked offset
+        is updated and applied to every mapping of the cell that reads it; returns the
+        sensors as they stand now."""
+        body: dict[str, Any] = {"readings": _readings(readings), "note": note}
+        if mapping is not None:
+            body["mapping"] = self._mapping_id(mapping)
+        if x_uncertainty:
+            body["x_uncertainty"] = _num(x_uncertainty)
+        if pose_sigma:
+            body["pose_sigma"] = {k: _num(v) for k, v in pose_sigma.items()}
+        data = self._request("POST", f"/cells/{cell}/reference-readings", json=body)
+        return [Sensor.from_json(d) for d in data["sensors"]]
+
+    def sensors(self, cell: str, *, history: int = 50) -> list[Sensor]:
+        """The cell's tracked sensors, with their last ``history`` updates."""
+        data = self._request("GET", f"/cells/{cell}/sensors", params={"history": history})
+        return [Sensor.from_json(d) for d in data]
+
+    def reset_sensor(self, cell: str, channel: str, offset: float = 0.0,
+                     reason: str = "") -> Sensor:
+        """Set a sensor's offset (an operator's token; 0: its baseline again); undoable."""
+        return Sensor.from_json(self._request(
+            "POST", f"/cells/{cell}/sensors/{channel}/reset",
+            json={"offset": _num(offset), "reason": reason}))
+
+    def undo_sensor_reset(self, cell: str, channel: str, reason: str = "") -> Sensor:
+        return Sensor.from_json(self._request(
+            "POST", f"/cells/{cell}/sensors/{channel}/reset/undo", json={"reason": reason}))
 
     def references(self, mapping: MappingRef) -> list[Reference]:
         data = self._on_mapping(mapping,
