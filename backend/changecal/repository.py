@@ -490,3 +490,26 @@ def newest_references(session: Session, *, mapping_id: int, limit: int = 50
         select(m.Reference).where(m.Reference.mapping_id == mapping_id)
         .order_by(m.Reference.id.desc()).limit(limit)
     ).all()
+
+
+def active_attempt_tuples_since(session: Session, *, mapping_id: int, since: datetime
+                                ) -> Sequence[m.CalibrationTuple]:
+    """Active tuples of attempts (Case 1) learned after ``since``, by id."""
+    return session.scalars(
+        select(m.CalibrationTuple).where(
+            m.CalibrationTuple.mapping_id == mapping_id, m.CalibrationTuple.active.is_(True),
+            m.CalibrationTuple.attempt_id.is_not(None), m.CalibrationTuple.created_at > since)
+        .order_by(m.CalibrationTuple.id)
+    ).all()
+
+
+def last_inlier_reading(session: Session, *, sensor_id: int, before_id: int
+                        ) -> m.SensorUpdate | None:
+    """The sensor's newest reference reading before update ``before_id`` that was no outlier."""
+    return session.scalars(
+        select(m.SensorUpdate).where(m.SensorUpdate.sensor_id == sensor_id,
+                                     m.SensorUpdate.kind == "reading",
+                                     m.SensorUpdate.outlier.is_(False),
+                                     m.SensorUpdate.id < before_id)
+        .order_by(m.SensorUpdate.id.desc()).limit(1)
+    ).first()

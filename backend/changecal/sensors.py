@@ -246,6 +246,59 @@ class SensorOps:
         if changed:
             repo.bump_revision(session, mapping=mapping, at=at)
 
+    def _relearn_step(self, session: Session, *, sensor: m.Sensor,
+                      readers: list[tuple[m.Mapping, float]], update: m.SensorUpdate,
+                      at: datetime, actor: str) -> None:
+        """A step was taken: the attempts' tuples learned since the last reading that agreed
+        with the old offset may have been measured under an offset that was off by the step.
+        Those the step explains (the function places ``s − c · (estimate − offset they were
+        corrected by)`` nearer their x than ``s``: learned after the step, not before it) are
+        retired (with the reason) and learned again with that signal. Loops' tuples are left:
+        a loop aligned on the shifted signal, its tuples are not off by the offset alone."""
+        last = repo.last_inlier_reading(session, sensor_id=sensor.id, before_id=update.id)
+        since = last.at if last is not None else sensor.created_at
+        estimate = float(mo.OffsetTracker.from_dict(sensor.tracker).offset)
+        for mapping, c in readers:
+            band = mapping.noise_band
+            moved = 0
+            fn = self.svc._fitted(session, mapping)
+            span = mapping.range_hi - mapping.range_lo
+
+            def miss(x: float, s_: float, fn: Any = fn, mapping: m.Mapping = mapping,
+                     span: float = span) -> float:
+                return abs(x - float(fn.inverse(s_, mapping.range_lo - span,
+                                                mapping.range_hi + span)))
+
+            for row in repo.active_attempt_tuples_since(session, mapping_id=mapping.id,
+                                                        since=since):
+                att = session.get(m.Attempt, row.attempt_id)
+                if att is None:
+                    continue
+                ref = (repo.get_reference(session, reference_id=att.reference_id)
+                       if att.reference_id else None)
+                used = Applied.from_json(att.offsets, att.reference_id).offsets
+                at_then = (float(((ref.offsets if ref else None) or {}).get(sensor.channel, 0.0))
+                           + used.get(sensor.channel, 0.0))
+                delta = c * (estimate - at_then)
+                if abs(delta) < band / 10.0 or miss(row.x, row.s - delta) >= miss(row.x, row.s):
+                    continue
+                self.svc._relearn(
+                    session, mapping=mapping, row=row, x=row.x, s=row.s - delta, at=at,
+                    actor=actor,
+                    reason=f"learned while {sensor.channel} (cell {sensor.cell}) had stepped by "
+                           f"{estimate - at_then:+.4g} more than was taken out; re-learned with s "
+                           f"{-delta:+.4g}",
+                    note=f"copy of #{row.id}: {sensor.channel}'s step taken out (s {-delta:+.4g})")
+                moved += 1
+            if moved:
+                session.flush()
+                repo.bump_tuples_epoch(session, mapping=mapping)
+                repo.bump_revision(session, mapping=mapping, at=at)
+                self.svc._event(session, at=at, actor=actor, kind="sensor.step_relearned",
+                                mapping_id=mapping.id, subject="sensor", subject_id=sensor.id,
+                                cell=sensor.cell, channel=sensor.channel, tuples=moved,
+                                since=since.isoformat(), estimate=estimate)
+
     def _sensor_proposals(self, session: Session, *, sensor: m.Sensor,
                           readers: list[tuple[m.Mapping, float]], held: bool, wanted: float,
                           cap: float | None, z: float, at: datetime, actor: str) -> None:
@@ -452,6 +505,9 @@ class SensorOps:
                 session.flush()
                 self._applied_change(session, sensor=sensor, before=before, readers=readers,
                                      update=row, at=now, actor=actor)
+                if res.step:
+                    self._relearn_step(session, sensor=sensor, readers=readers, update=row,
+                                       at=now, actor=actor)
                 self._sensor_proposals(session, sensor=sensor, readers=readers, held=held,
                                        wanted=tracker.offset - before, cap=cap, z=res.z, at=now,
                                        actor=actor)

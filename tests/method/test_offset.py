@@ -128,6 +128,18 @@ def test_per_second_grows_with_the_time_between_readings() -> None:
     assert tr2.predicted(per_reading, 1e6).variance == pytest.approx(tr2.variance + 0.01)
 
 
+def test_a_step_is_taken_from_outliers_that_agree() -> None:
+    cfg = _config(1.0)
+    tr = OffsetTracker.start(cfg)
+    for _ in range(20):
+        tr, _ = tr.step(0.0, 1.0, cfg)
+    tr, r1 = tr.step(5.0, 1.0, cfg)          # an outlier, then a much larger one: no step yet
+    tr, r2 = tr.step(30.0, 1.0, cfg)
+    assert r1.outlier and r2.outlier and not r2.step
+    tr, r3 = tr.step(30.5, 1.0, cfg)          # two that agree: the step, at their mean
+    assert r3.step and tr.offset == pytest.approx(30.25)
+
+
 def test_reset_keeps_the_counters() -> None:
     cfg = _config(1.0)
     tr = OffsetTracker.start(cfg)

@@ -16,9 +16,11 @@ q·Δ)`` with ``Δ`` the seconds (or the readings) since the last update, observ
   *outlier*: in ``huber`` mode it is counted linearly (its weight is ``gate / |z|``, so it
   moves the offset by at most ``gate · P / √(P + R) ≤ gate · √P``), in ``reject`` mode it does
   not move it at all; either way it is counted.
-- **Steps.** ``step_after`` outliers in a row on the same side are not spikes but a step (a
-  sensor knocked): the offset is set to the precision-weighted mean of those outliers' ``y``
-  and its variance to theirs, so a step is followed after ``step_after`` readings.
+- **Steps.** ``step_after`` outliers in a row on the same side that agree with each other
+  (each within ``gate`` σ of the run's mean) are not spikes but a step (a sensor knocked): the
+  offset is set to the precision-weighted mean of those outliers' ``y`` and its variance to
+  theirs, so a step is followed after ``step_after`` readings. An outlier that disagrees with
+  the run starts a new one.
 
 Everything is pure: the array functions (:func:`predict`, :func:`observation`,
 :func:`update`, :func:`track`) broadcast over numpy arrays; :class:`OffsetTracker` is a small
@@ -268,7 +270,8 @@ class OffsetTracker:
         weight = float(u.weight)
         step = False
         if outlier:
-            if run_sign != sign:
+            if run_sign != sign or not _agrees(run_y, run_r, float(y), float(r), config.gate):
+                # a run is of outliers that agree with each other: this one starts a new one
                 run_sign, run_y, run_r = sign, (), ()
             run_y, run_r = run_y + (float(y),), run_r + (max(float(r), 1e-12),)
             if len(run_y) >= config.step_after:
@@ -317,6 +320,17 @@ class OffsetTracker:
                    run_y=tuple(float(v) for v in data.get("run_y", ())),
                    run_r=tuple(float(v) for v in data.get("run_r", ())),
                    last_z=None if z is None else float(z))
+
+
+def _agrees(run_y: tuple[float, ...], run_r: tuple[float, ...], y: float, r: float,
+            gate: float) -> bool:
+    """Whether ``y`` (variance ``r``) is within ``gate`` σ of the precision-weighted mean of
+    the run so far (True for an empty run)."""
+    if not run_y:
+        return True
+    prec = np.asarray([1.0 / v for v in run_r])
+    mean = float(np.dot(prec, run_y) / prec.sum())
+    return abs(y - mean) <= gate * math.sqrt(r + 1.0 / prec.sum())
 
 
 def track(ys: np.ndarray | Sequence[float], rs: np.ndarray | Sequence[float] | float,
