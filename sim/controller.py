@@ -60,13 +60,20 @@ Aggregate = Literal["mean", "median", "trimmed"]
 
 @dataclass(frozen=True)
 class MappingNames:
+    """The two mappings' names and the cell they are in (whose sensors they read: a tracked
+    sensor offset applies to the mappings of its cell only)."""
+
     distance: str = "Distance"
     rotation: str = "Rotation"
+    cell: str = field(default="default", compare=False)
 
     @classmethod
     def tagged(cls, tag: str) -> MappingNames:
-        """``Distance/<tag>``, ``Rotation/<tag>`` (e.g. one pair per configuration and seed)."""
-        return cls(f"Distance/{tag}", f"Rotation/{tag}") if tag else cls()
+        """``Distance/<tag>``, ``Rotation/<tag>`` (e.g. one pair per configuration and seed), in
+        the cell ``cell-<tag>`` (with ``-`` for ``/``): every simulated cell its own."""
+        if not tag:
+            return cls()
+        return cls(f"Distance/{tag}", f"Rotation/{tag}", "cell-" + tag.replace("/", "-"))
 
 
 @dataclass(frozen=True)
@@ -99,6 +106,15 @@ class ControllerConfig:
       alike and a detected drift is only reported; ``auto``: re-reference an offset, then let
       newer tuples outweigh older ones; ``window``, ``forgetting``). Set when the mappings are
       created; an existing mapping keeps its own.
+    - ``track_offsets``: reference moments posted for sensor 1's offset tracking. While the
+      Rotation loop holds the rod at ``p_ref``, sensor 1 looks at it from the reference
+      distance, up to the rod's own offset in the cup: ``known_pose`` posts those readings
+      when that offset is known independently of the Distance estimate (after a search: the
+      centre of the probes that held, ± half a search step; after manual guidance: the hand's
+      own error), ``every_cycle`` after a right guess too (± the grasp tolerance), ``never``
+      not at all (the paper). After a right guess the cup's offset *is* the estimate's error,
+      which the tracked offset itself shaped: such a reading confirms the offset applied, it
+      does not measure it.
     """
 
     estimator: str = "linear"
@@ -121,6 +137,7 @@ class ControllerConfig:
     drift_policy: Literal["none", "window", "forgetting", "auto"] = "none"
     distance_tolerance: float | None = None
     rotation_tolerance: float = 2.0
+    track_offsets: Literal["never", "known_pose", "every_cycle"] = "never"
 
 
 #: The paper's program and Table 2: linear interpolation, one reading, first probe reported,
@@ -132,10 +149,12 @@ PAPER_CONTROLLER = ControllerConfig()
 #: the Distance noise band from the measured noise (3 σ of the combined reading, ≈ 1.5 counts
 #: instead of Table 2's 5.0, which is 3 σ of a single reading); the search reports the centre
 #: of the probes that held. The Rotation noise band stays Table 2's 10.0. Drift policy
-#: ``auto`` (the service's default for new mappings).
+#: ``auto`` (the service's default for new mappings); sensor 1's offset tracked from the
+#: reference moments with a known pose.
 DEFAULT_CONTROLLER = ControllerConfig(estimator="auto", readings=9, aggregate="trimmed",
                                       distance_noise_band=None,
-                                      search_report="center", drift_policy="auto")
+                                      search_report="center", drift_policy="auto",
+                                      track_offsets="known_pose")
 
 
 @dataclass
@@ -159,6 +178,8 @@ class ExecutionRecord:
     aligned_in_one_motion: bool = False
     loop_reason: str | None = None
     residual_yaw: float = math.nan
+    sensor1_offset: float = math.nan     # the offset applied to sensor 1 after this execution
+    sensor1_drift: float = math.nan      # sensor 1's true drift then (counts)
     t_start: float = 0.0
     t_end: float = 0.0
     wall_s: float = 0.0
@@ -189,7 +210,7 @@ class ServiceBrain:
               distance_noise_band: float, *, rerecord: bool = False) -> None:
         """``ref``: the readings at the reference, per channel (a list, or one number)."""
         cc = self.client
-        common = dict(task_frame="conveyor", estimator=cfg.estimator,
+        common = dict(task_frame="conveyor", cell=self.names.cell, estimator=cfg.estimator,
                       initial_slope=cfg.initial_slope, drift_policy=cfg.drift_policy)
         lo, hi = cell.config.x_range
         dist_tol = (cfg.distance_tolerance if cfg.distance_tolerance is not None
@@ -211,6 +232,9 @@ class ServiceBrain:
             dist = cc.update_mapping(dist.id, tolerance=dist_tol)
         if rot.tolerance != cfg.rotation_tolerance:
             rot = cc.update_mapping(rot.id, tolerance=cfg.rotation_tolerance)
+        for m in (dist, rot):
+            if m.cell != self.names.cell:   # an existing mapping joins this cell
+                cc.update_mapping(m.id, cell=self.names.cell)
         self.ids = {"distance": dist.id, "rotation": rot.id}
         if rerecord or dist.reference is None:
             cc.record_reference(dist.id, 0.0, {"sensor1": ref["sensor1"]},
@@ -225,6 +249,16 @@ class ServiceBrain:
 
     def rotation_loop(self, readings: dict[str, Any]) -> Any:
         return self.client.corrective_loop(self.ids["rotation"], readings)
+
+    def reference_moment(self, readings: dict[str, Any], x_uncertainty: float,
+                         note: str) -> float | None:
+        """Sensor 1's readings with the rod at the Distance mapping's reference pose
+        (within ± ``x_uncertainty`` mm): its tracked offset is updated. Returns the offset the
+        service applies to sensor 1 now."""
+        sensors = self.client.reference_readings(
+            self.names.cell, {"sensor1": readings["sensor1"]}, mapping=self.ids["distance"],
+            x_uncertainty=x_uncertainty, note=note)
+        return next((s.offset for s in sensors if s.channel == "sensor1"), None)
 
 
 class _OracleAttempt:
@@ -372,6 +406,10 @@ class OracleBrain:
 
     def rotation_loop(self, readings: dict[str, float]) -> _OracleLoop:
         return _OracleLoop(self, readings)
+
+    def reference_moment(self, readings: dict[str, Any], x_uncertainty: float,
+                         note: str) -> float | None:
+        return None   # the oracle knows the drift
 
 
 # ----------------------------------------------------------------------------- the controller
@@ -538,9 +576,12 @@ class Controller:
         cell.set_phase("aligning", "corrective loop on the rotation (sensor1 - sensor2)")
         moves = 0
         result = None
+        first = self.read("sensor1", "sensor2")
+        self._reference_moment(rec, first)
         for loop_no in range(cfg.max_loops):
             rec.rotation_loops = loop_no + 1
-            with self.brain.rotation_loop(self.read("sensor1", "sensor2")) as loop:
+            readings = first if loop_no == 0 else self.read("sensor1", "sensor2")
+            with self.brain.rotation_loop(readings) as loop:
                 for move in loop:
                     cell.rotate_by(-move)
                     moves += 1
@@ -559,6 +600,34 @@ class Controller:
         rec.loop_reason = result.reason if result else None
         rec.aligned_in_one_motion = rec.aligned and moves <= 1
         rec.residual_yaw = cell.displacement()[1]
+
+    def _reference_moment(self, rec: ExecutionRecord, readings: dict[str, Any]) -> None:
+        """The rod is gripped and held at p_ref: sensor 1 sees it at the reference distance, up
+        to its offset in the cup. Post the readings when that offset is known (``track_offsets``)."""
+        cfg, cell = self.config, self.cell
+        rec.sensor1_drift = float(cell.sensors[0].offset_v(cell.t) / cell.sensors[0].cfg.lsb_v)
+        if cfg.track_offsets == "never":
+            return
+        if rec.guidance == "search":
+            # the cup took the rod at the centre of the probes that held (the first one: at
+            # the edge of the holding interval nearest the failed estimate, no better known
+            # than a right guess)
+            u = (cfg.search_step_mm / 2.0 if cfg.search_report == "center"
+                 else cell.config.grasp_tolerance_mm)
+            how = "after a search"
+        elif rec.guidance == "manual":
+            u = math.sqrt(3.0) * cell.config.hand_sigma_mm
+            how = "after manual guidance"
+        elif cfg.track_offsets == "every_cycle":
+            u = cell.config.grasp_tolerance_mm
+            how = "after a right guess"
+        else:
+            return
+        cell.set_phase("aligning", "rod held at p_ref: sensor 1's reading is a reference moment")
+        applied = self.brain.reference_moment(
+            readings, u, note=f"rod held at p_ref {how} (± {u:g} mm in the cup)")
+        if applied is not None:
+            rec.sensor1_offset = applied
 
     def run(self, n: int, progress: Callable[[ExecutionRecord], None] | None = None
             ) -> list[ExecutionRecord]:

@@ -5,7 +5,8 @@ count), ``drift-step`` (sensor 1 steps by +40 mV at t = 10 min), ``drift-warmup`
 warm up, time constant 10 min), ``drift-fixture`` (sensor 1's bracket slips 15 mm back at
 t = 10 min: the change function's shape changes). Configurations (:data:`DRIFT_CONFIGS`):
 ``paper`` (paper-faithful, drift policy ``none``), ``ours-nopolicy`` (our defaults, drift
-policy ``none``), ``ours`` (our defaults, drift policy ``auto``) and ``oracle`` (knows the true
+policy ``none``, no offset tracking), ``ours`` (our defaults: drift policy ``auto``, sensor 1's
+offset tracked from the reference moments of the Rotation loop) and ``oracle`` (knows the true
 sensor model and the drift: the ceiling). The same seed gives the same rods everywhere.
 
 When the drift *begins* (per run, since executions take different times in different
@@ -300,7 +301,8 @@ def load_drift_runs(path: str | Path) -> list[DriftRun]:
     return runs
 
 
-_NAN_FIELDS = {"x_true", "yaw_true", "sensor1", "x_est", "p_est", "residual_yaw"}
+_NAN_FIELDS = {"x_true", "yaw_true", "sensor1", "x_est", "p_est", "residual_yaw",
+               "sensor1_offset", "sensor1_drift"}
 
 
 # ----------------------------------------------------------------------------- per-run metrics

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import httpx
 import numpy as np
 import pytest
 
@@ -149,11 +150,13 @@ def _early_step(at_s: float = 150.0):
     return replace(sc, name="drift-step-early", cell=cell, tag="drift-step-early")
 
 
-def test_ours_detects_a_step_and_waits_for_an_operator_paper_does_not(live_server) -> None:
+def test_ours_tracks_a_step_and_recovers_paper_does_not(live_server) -> None:
     """The +8-count step is about 5 of our Distance noise bands (1.5 counts, 3 σ of nine
-    readings): more than `auto` re-references by itself (3 bands, issue 11). The episode
-    proposes the offset and waits for an operator; the reference is not moved. (Until issue
-    11's continuous offset tracking, a step this large is not followed automatically.)"""
+    readings). Sensor 1's offset is tracked from the reference moments of the Rotation loop
+    (the rod held at p_ref; after a search its offset in the cup is known to ± half a search
+    step): two readings that agree on the step, applied by at most 3 bands per update to both
+    mappings of the cell; the Distance tuples learned under the step are re-learned. The
+    estimates recover; the reference is not moved (the offset is the sensor's)."""
     sc = _early_step()
     ours = run_drift_one("ours", 2, scenario=sc, n=34, url=live_server.url)
     paper = run_drift_one("paper", 2, scenario=sc, n=34, url=live_server.url)
@@ -161,17 +164,23 @@ def test_ours_detects_a_step_and_waits_for_an_operator_paper_does_not(live_serve
 
     d = ours.service["distance"]
     assert d["drift_policy"] == "auto"
-    assert d["episodes"], "ours opened no drift episode"
-    ep = d["episodes"][-1]
-    assert ep["offset_s"] == pytest.approx(8.2, abs=2.5)   # +40 mV ≈ 8.2 counts
-    assert ep["status"] == "open" and ep["needs_operator"]
-    assert ep["proposal"]["offset_s"] == pytest.approx(8.2, abs=2.5)
-    assert not any(a["action"] == "re_referenced" for a in ep["actions"])
-    assert len(d["references"]) == 1
+    assert len(d["references"]) == 1                       # not re-referenced
+    sensors = httpx.get(f"{live_server.url}/api/v1/cells/{ours.mapping_names.cell}/sensors"
+                        ).raise_for_status().json()
+    (s1,) = sensors
+    assert s1["channel"] == "sensor1" and sorted(s1["mappings"]) == sorted(
+        [d["id"], ours.service["rotation"]["id"]])
+    assert s1["offset"] == pytest.approx(8.2, abs=2.5)     # +40 mV ≈ 8.2 counts
+    assert not s1["needs_operator"]
+    assert max(abs(h["applied"] - h["applied_before"]) for h in s1["history"]) <= s1["max_step"]
+    for key in ("distance", "rotation"):
+        assert not any(e["needs_operator"] for e in ours.service[key]["episodes"])
     detected = [e for e in d["events"] if e["kind"] == "drift.detected"]
-    assert detected and detected[0]["execution"] - 1 >= ours.begin  # no alarm before the step
+    assert all(e["execution"] - 1 >= ours.begin for e in detected)   # no alarm before it
     m = drift_metrics(ours, ceiling=1.0)
-    assert m["detection_delay"] is not None and m["detection_delay"] <= 6
+    assert m["recovery"] is not None and m["recovery"] <= 10
+    g = [r.grasp_without_search for r in ours.records]
+    assert np.mean(g[-10:]) >= 0.9
 
     p = paper.service["distance"]
     assert p["drift_policy"] == "none"
