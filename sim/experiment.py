@@ -483,6 +483,14 @@ def main(argv: list[str] | None = None) -> int:
                         "see sim.zoo_experiment")
     p.add_argument("--sensors", default=None,
                    help="with --zoo: comma-separated zoo sensors (default: all; see sim.zoo)")
+    p.add_argument("--tolerance", type=float, default=10.0,
+                   help="with --zoo: the grasp tolerance of the cell variation, mm (5 / 10 / 20; "
+                        "%(default)s)")
+    p.add_argument("--noise-factor", type=float, default=1.0,
+                   help="with --zoo: the sensors' noise x this factor (0.5 / 1 / 2; %(default)s)")
+    p.add_argument("--reference-at", type=float, default=0.5,
+                   help="with --zoo: the reference at this fraction of the sensor's useful span "
+                        "(%(default)s: the middle)")
     p.add_argument("--quick", action="store_true",
                    help="a quick run: 3 seeds (and fewer executions) unless given")
     p.add_argument("--seed0", type=int, default=0, help="first seed (0)")

@@ -346,16 +346,26 @@ def zoo_main(args: Any) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    variation = {"tolerance_mm": args.tolerance, "noise": args.noise_factor,
+                 "at": args.reference_at}
+    for flag, value, below_one in (("--tolerance", args.tolerance, False),
+                                   ("--noise-factor", args.noise_factor, False),
+                                   ("--reference-at", args.reference_at, True)):
+        if not (math.isfinite(value) and value > 0 and (value < 1 or not below_one)):
+            raise SystemExit(f"{flag} must be positive{' and below 1' if below_one else ''}, "
+                             f"got {value:g}")
     with service_for(args.url, out) as (url, tag):
         runs = run_zoo(sensors=sensors, configs=configs, seeds=seeds, n=n, url=url,
-                       jobs=args.jobs, quiet=args.quiet, run_tag=tag)
+                       jobs=args.jobs, quiet=args.quiet, run_tag=tag, scenario_kw=variation)
     wall = time.perf_counter() - t0
     summary = summarise_zoo(runs, n)
     table = format_zoo_table(summary, n)
     command = getattr(args, "command", None) or command_line(None)
     head = (f"$ {command}\n"
             f"Zoo: {len(sensors)} sensors x {len(configs)} configurations x {len(seeds)} seeds "
-            f"x {n} executions, {wall:.0f} s wall time ({args.jobs} threads)\n")
+            f"x {n} executions, {wall:.0f} s wall time ({args.jobs} threads); cell: grasp "
+            f"tolerance {variation['tolerance_mm']:g} mm, noise x {variation['noise']:g}, "
+            f"reference at {variation['at']:g} of the span\n")
     print("\n" + head)
     print(table)
     checks = zoo_targets(summary)
@@ -368,6 +378,7 @@ def zoo_main(args: Any) -> int:
     (out / "zoo-table.txt").write_text(head + "\n" + table + "\n" + "\n".join(lines) + "\n")
     doc = {
         "args": {"command": command, "n": n, "seeds": seeds, "sensors": sensors,
+                 "variation": variation,
                  "configs": configs, "jobs": args.jobs, "wall_s": wall},
         "sensors": {s: {"title": ZOO[s].title, "source": ZOO[s].source} for s in sensors},
         "summary": summary,

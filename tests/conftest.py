@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import uvicorn
+from hypothesis import settings
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
@@ -20,6 +21,11 @@ from changecal.localserver import free_port, wait_healthy
 from changecal.main import create_app
 from changecal.migrate import upgrade
 from changecal.models import Base
+
+# No time limit per example: these machines are shared and noisy, and speed is measured by
+# ``make bench`` (ratios in one run), not asserted by tests.
+settings.register_profile("changecal", deadline=None)
+settings.load_profile("changecal")
 
 POSTGRES_URL = os.environ.get("TEST_POSTGRES_URL", "")
 TEST_CLIENT_HOST = "testserver"

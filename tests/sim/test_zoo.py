@@ -238,3 +238,16 @@ def test_sim_modules_import_without_a_circle() -> None:
             "assert 'sim.drift_experiment' not in sys.modules; "
             "import sim.zoo_experiment")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--tolerance", "0"], "--tolerance must be positive"),
+    (["--noise-factor", "nan"], "--noise-factor must be positive"),
+    (["--reference-at", "1.0"], "--reference-at must be positive and below 1"),
+])
+def test_zoo_cell_variation_flags_are_checked(argv: list[str], message: str, tmp_path) -> None:
+    from sim.experiment import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--zoo", "--quick", "--sensors", "lvdt", "--out", str(tmp_path), *argv])
+    assert message in str(exc.value)

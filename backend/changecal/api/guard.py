@@ -16,6 +16,9 @@ event stream): what a request must be before any route looks at it.
      read. The caller is left in ``scope["state"]`` for ``deps.get_principal``.
   3. a body above ``max_body_bytes`` is a 413: by ``Content-Length`` before the app runs, and
      while it streams (chunked), cut off once the cap is passed.
+
+Every refusal is a JSON error like the routes' (``errors.error_response``); one of a request
+with a body closes the connection, so that the unread body is not read after all.
 """
 
 from __future__ import annotations
@@ -82,8 +85,19 @@ def normal_origin(origin: str) -> str | None:
     return origin_of(scheme, rest)
 
 
+def _has_body(headers: Headers) -> bool:
+    length = headers.get("content-length", "").strip()
+    return "transfer-encoding" in headers or (length.isdigit() and int(length) > 0)
+
+
 async def _refuse(exc: ChangeCalError, scope: Scope, receive: Receive, send: Send) -> None:
-    await error_response(exc)(scope, receive, send)
+    """Answer ``exc``. A refused request's body is not read: the connection is closed after the
+    answer (``Connection: close``), or uvicorn would read and discard all of it to reach the
+    next request on the connection."""
+    response = error_response(exc)
+    if _has_body(Headers(scope=scope)):
+        response.headers["Connection"] = "close"
+    await response(scope, receive, send)
 
 
 class HostCheck:
@@ -192,7 +206,7 @@ class RequestGuard:
                 received += len(message.get("body", b""))
                 if received > self.max_body:
                     if not started:
-                        await error_response(self.too_large())(scope, _nothing, send)
+                        await _refuse(self.too_large(), scope, _nothing, send)
                     refused = True
                     return {"type": "http.disconnect"}
             return message

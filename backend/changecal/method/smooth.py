@@ -127,41 +127,51 @@ class _Model:
     p: np.ndarray
 
 
-def _terms(delta: np.ndarray, m: _Model, d: _Data, sigma: float, full: bool = True
-           ) -> tuple[float, np.ndarray, np.ndarray]:
-    """Data term (negative log-likelihood) and, with ``full``, its gradient (K,) and a positive
-    semi-definite curvature matrix (K, K) (Huber's weights for points; for windows the
-    Hessian of -log ΔΦ, damped where a spike is clipped)."""
-    total = 0.0
-    grad = np.zeros_like(delta)
-    hess = np.zeros((len(delta), len(delta)))
+def _terms(delta: np.ndarray, m: _Model, d: _Data, sigma: float, we: np.ndarray,
+           wc: np.ndarray, full: bool = True
+           ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """B problems on the same tuples, told apart by their weights ``we`` (B, n_e) and ``wc``
+    (B, n_c) (0: left out): at ``delta`` (B, K), the data term (negative log-likelihood) (B,)
+    and, with ``full``, its gradient (B, K) and a positive semi-definite curvature (B, K, K)
+    (Huber's weights for points; for windows the Hessian of -log ΔΦ, damped where a spike is
+    clipped)."""
+    total = np.zeros(len(delta))
+    grad = np.zeros_like(delta) if full else None
+    hess = np.zeros((*delta.shape, delta.shape[1])) if full else None
     if len(d.xe):
-        r = (m.e @ delta - d.se) / sigma
+        r = (delta @ m.e.T - d.se) / sigma
         big = np.abs(r) > HUBER
-        total += float(np.sum(d.we * np.where(big, HUBER * np.abs(r) - 0.5 * HUBER**2,
-                                               0.5 * r * r)))
+        total += np.sum(we * np.where(big, HUBER * np.abs(r) - 0.5 * HUBER**2, 0.5 * r * r),
+                        axis=1)
         if full:
-            grad += m.e.T @ (d.we * np.clip(r, -HUBER, HUBER) / sigma)
-            curv = d.we * np.where(big, HUBER / np.maximum(np.abs(r), 1e-300), 1.0) / sigma**2
-            hess += (m.e * curv[:, None]).T @ m.e
+            grad += (we * np.clip(r, -HUBER, HUBER) / sigma) @ m.e
+            curv = we * np.where(big, HUBER / np.maximum(np.abs(r), 1e-300), 1.0) / sigma**2
+            hess += np.swapaxes(m.e[None] * curv[:, :, None], 1, 2) @ m.e
     if len(d.sc):
-        za = (m.ra @ delta - d.sc) / sigma
-        zb = (m.rb @ delta - d.sc) / sigma
-        # a signal more than HUBER σ outside its window (a spike) pulls no harder than there
+        za = (delta @ m.ra.T - d.sc) / sigma
+        zb = (delta @ m.rb.T - d.sc) / sigma
+        # a signal more than HUBER σ outside its window (a spike) pulls no harder than there:
+        # beyond, the term continues linearly along the window's shift (as Huber's does)
         shift = np.maximum(za - HUBER, 0.0) - np.maximum(-zb - HUBER, 0.0)
         za, zb = za - shift, zb - shift
         log_p, pdf_a, pdf_b = _window(za, zb)
-        total += float(np.sum(d.wc * (-log_p + (pdf_a - pdf_b) * np.abs(shift))))
+        slope = pdf_a - pdf_b  # d(-log ΔΦ) / d(shift) at the clipped window
+        total += np.sum(np.where(wc > 0, wc * (-log_p + shift * slope), 0.0), axis=1)
         if full:
-            grad += m.ra.T @ (d.wc * pdf_a / sigma) - m.rb.T @ (d.wc * pdf_b / sigma)
-            # -log ΔΦ in (f(a), f(b)): [[-za φa + φa², -φa φb], [-φa φb, zb φb + φb²]] / σ²
-            damp = d.wc * np.where(shift != 0.0, HUBER / (HUBER + np.abs(shift)), 1.0) / sigma**2
+            # the clipped end stays put, so the continuation's slope varies with the free end
+            d_slope = np.where(shift > 0, -pdf_a * pdf_b + zb * pdf_b + pdf_b**2,
+                               -za * pdf_a + pdf_a**2 - pdf_a * pdf_b)
+            moved = np.abs(shift) * d_slope
+            grad += (wc * (pdf_a - moved) / sigma) @ m.ra + (wc * (moved - pdf_b) / sigma) @ m.rb
+            damp = wc * np.where(shift != 0.0, HUBER / (HUBER + np.abs(shift)), 1.0) / sigma**2
             h_aa = damp * np.maximum(-za * pdf_a + pdf_a**2, 0.0)
             h_bb = damp * np.maximum(zb * pdf_b + pdf_b**2, 0.0)
             bound = np.sqrt(h_aa * h_bb)  # |h_ab| <= sqrt(h_aa h_bb) keeps it PSD
             h_ab = np.clip(-damp * pdf_a * pdf_b, -bound, bound)
-            hess += ((m.ra * h_aa[:, None]).T @ m.ra + (m.rb * h_bb[:, None]).T @ m.rb
-                     + (m.ra * h_ab[:, None]).T @ m.rb + (m.rb * h_ab[:, None]).T @ m.ra)
+            # Raᵀ Haa Ra + Rbᵀ Hbb Rb + Raᵀ Hab Rb + Rbᵀ Hab Ra, as two products
+            rows_a = m.ra[None] * h_aa[:, :, None] + m.rb[None] * h_ab[:, :, None]
+            rows_b = m.rb[None] * h_bb[:, :, None] + m.ra[None] * h_ab[:, :, None]
+            hess += np.swapaxes(rows_a, 1, 2) @ m.ra + np.swapaxes(rows_b, 1, 2) @ m.rb
     return total, grad, hess
 
 
@@ -193,45 +203,66 @@ def _penalty(k: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- the fit
 
 
-def _solve(m: _Model, lam: float, d: _Data, sigma: float, lower: np.ndarray,
-           start: np.ndarray, max_steps: int = 60) -> np.ndarray:
-    """δ (K,) minimising data term + λ/2 δᵀPδ with δ >= lower: projected Newton steps on the
-    PSD curvature with a backtracking line search on the true objective."""
+def _solve(m: _Model, lam: np.ndarray, d: _Data, sigma: float, lower: np.ndarray,
+           start: np.ndarray, we: np.ndarray, wc: np.ndarray, max_steps: int = 60
+           ) -> np.ndarray:
+    """δ (B, K) of B problems (penalties ``lam`` (B,), weights ``we`` (B, n_e), ``wc``
+    (B, n_c), starts (B, K)), each minimising data term + λ/2 δᵀPδ with δ >= lower (K,):
+    projected Newton steps on the PSD curvature with a backtracking line search on the true
+    objective (where no length of the Newton step descends, the diagonally scaled gradient),
+    each problem stopping on its own (converged, or no descent left)."""
 
-    def objective(delta: np.ndarray, full: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
-        value, grad, hess = _terms(delta, m, d, sigma, full=full)
-        pd = m.p @ delta
+    def objective(delta: np.ndarray, rows: np.ndarray, full: bool = True
+                  ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        value, grad, hess = _terms(delta, m, d, sigma, we[rows], wc[rows], full=full)
+        pd = delta @ m.p
+        value = value + 0.5 * lam[rows] * np.sum(delta * pd, axis=1)
         if not full:
-            return value + 0.5 * lam * float(delta @ pd), grad, hess
-        return value + 0.5 * lam * float(delta @ pd), grad + lam * pd, hess + lam * m.p
+            return value, None, None
+        assert grad is not None and hess is not None
+        return value, grad + lam[rows, None] * pd, hess + lam[rows, None, None] * m.p
 
+    eye = np.eye(len(lower))
     delta = np.maximum(start, lower)
-    value, grad, hess = objective(delta)
+    rows = np.arange(len(delta))  # the problems still stepping
+    value, grad, hess = objective(delta, rows)
     for _ in range(max_steps):
-        hess = hess + np.eye(len(delta)) * 1e-9 * max(float(np.trace(hess)), 1e-300)
-        at_bound = delta <= lower * (1.0 + 1e-9)
-        free = ~(at_bound & (grad > 0))
-        step = np.zeros_like(delta)
-        if free.any():
-            try:
-                step[free] = -np.linalg.solve(hess[np.ix_(free, free)], grad[free])
-            except np.linalg.LinAlgError:
-                step[free] = -grad[free] / np.maximum(np.diag(hess)[free], 1e-300)
-        t_step, accepted = 1.0, False
-        while t_step > 1e-10:
-            trial = np.maximum(delta + t_step * step, lower)
-            trial_value = objective(trial, full=False)[0]
-            if trial_value <= value + 1e-4 * float(grad @ (trial - delta)):
-                accepted = True
+        assert grad is not None and hess is not None
+        x = delta[rows]
+        ridge = 1e-9 * np.maximum(np.trace(hess, axis1=1, axis2=2), 1e-300)
+        hess = hess + eye * ridge[:, None, None]
+        free = ~((x <= lower * (1.0 + 1e-9)) & (grad > 0))
+        g = np.where(free, grad, 0.0)
+        h_free = np.where(free[:, :, None] & free[:, None, :], hess, 0.0) + eye * ~free[:, :, None]
+        try:
+            newton = -np.linalg.solve(h_free, g[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            newton = -g / np.maximum(np.diagonal(hess, axis1=1, axis2=2), 1e-300)
+        scaled = -grad / np.maximum(np.diagonal(hess, axis1=1, axis2=2), 1e-300)
+        moved = np.zeros(len(rows), dtype=bool)
+        new, new_value = x.copy(), value.copy()
+        for direction in (newton, scaled):
+            t_step = np.ones(len(rows))
+            while True:
+                search = np.flatnonzero(~moved & (t_step > 1e-10))
+                if not len(search):
+                    break
+                trial = np.maximum(x[search] + t_step[search, None] * direction[search], lower)
+                tv = objective(trial, rows[search], full=False)[0]
+                ok = tv <= value[search] + 1e-4 * np.sum(grad[search] * (trial - x[search]),
+                                                         axis=1)
+                hit = search[ok]
+                new[hit], new_value[hit] = trial[ok], tv[ok]
+                moved[hit] = True
+                t_step[search[~ok]] *= 0.5
+            if moved.all():
                 break
-            t_step *= 0.5
-        if not accepted:
+        delta[rows] = new
+        going = moved & (value - new_value > 1e-7 * (1.0 + np.abs(new_value)))
+        rows = rows[going]
+        if not len(rows):
             break
-        improvement = value - trial_value
-        delta = trial
-        if improvement <= 1e-7 * (1.0 + abs(trial_value)):
-            break
-        value, grad, hess = objective(delta)
+        value, grad, hess = objective(delta[rows], rows)
     return delta
 
 
@@ -319,14 +350,17 @@ def _fit_unit(x: np.ndarray, s: np.ndarray, w: np.ndarray, u: np.ndarray, lo: fl
     mean_slope = max(abs(slope), float(np.ptp(ss_all)) / max(float(np.ptp(xs_all)), 1e-12), 1e-12)
     lower = np.full(INTERVALS, MIN_SLOPE_FRACTION * mean_slope * h)
     delta = np.full(INTERVALS, max(slope, mean_slope * 0.1) * h)
-    _, _, h0 = _terms(delta, m, d, sigma)
+    _, _, h0 = _terms(delta[None], m, d, sigma, d.we[None], d.wc[None])
+    assert h0 is not None
     tp = float(np.trace(m.p))
-    lam_scale = float(np.trace(h0) / tp) if tp > 0 else 1.0
-    fits = {}
-    for rel in sorted(LAMBDA_GRID, reverse=True):  # warm start from the stiffest
-        delta = _solve(m, rel * lam_scale, d, sigma, lower, delta)
-        fits[rel] = delta
-    scores, misses = _cv_scores(fits, t, d, sigma, lower, lam_scale)
+    lam_scale = float(np.trace(h0[0]) / tp) if tp > 0 else 1.0
+    # every λ from the same start, together (the problem is convex: one optimum each)
+    rels = np.array(LAMBDA_GRID, dtype=float)
+    b = len(rels)
+    deltas = _solve(m, rels * lam_scale, d, sigma, lower, np.repeat(delta[None], b, axis=0),
+                    np.repeat(d.we[None], b, axis=0), np.repeat(d.wc[None], b, axis=0))
+    fits = {float(rel): fit for rel, fit in zip(rels, deltas, strict=True)}
+    scores, misses = _cv_scores(fits, t, m, d, sigma, lower, lam_scale)
     rel = min(scores, key=lambda r: (scores[r], -r))
     delta = fits[rel]
     x_nodes, s_nodes = t, _design(t, t) @ delta
@@ -364,37 +398,36 @@ def cv_miss(pred: np.ndarray, x: np.ndarray, u: np.ndarray, span: float) -> np.n
     return np.minimum(np.maximum(np.abs(pred - x) - u, 0.0), 0.1 * span)
 
 
-def _cv_scores(fits: dict[float, np.ndarray], t: np.ndarray, d: _Data, sigma: float,
-               lower: np.ndarray, lam_scale: float
+def _cv_scores(fits: dict[float, np.ndarray], t: np.ndarray, m: _Model, d: _Data,
+               sigma: float, lower: np.ndarray, lam_scale: float
                ) -> tuple[dict[float, float], dict[float, np.ndarray]]:
     """Each λ's weighted sum of squared out-of-fold misses in x (:func:`cv_miss`) and the
-    misses (exact tuples first, then windows). A fold's fit starts from the full fit."""
+    misses (exact tuples first, then windows). A fold's fit starts from the full fit; all
+    λ × folds are solved together (a fold's tuples weigh 0 in its own problem)."""
     centre, half = np.concatenate([d.xe, 0.5 * (d.a + d.b)]), np.concatenate(
         [np.zeros(len(d.xe)), 0.5 * (d.b - d.a)])
     s_all, w_all = np.concatenate([d.se, d.sc]), np.concatenate([d.we, d.wc])
     n_e = len(d.xe)
     folds = fold_of(centre)
+    fold_ids = np.unique(folds)
+    rels = list(fits)
+    pairs = [(rel, f) for rel in rels for f in fold_ids]
+    out = np.array([folds != f for _, f in pairs])
+    deltas = _solve(m, np.array([rel * lam_scale for rel, _ in pairs]), d, sigma, lower,
+                    np.array([fits[rel] for rel, _ in pairs]), d.we * out[:, :n_e],
+                    d.wc * out[:, n_e:], max_steps=3)
+    nodes = deltas @ _design(t, t).T
     h = float(t[1] - t[0])
-    scores: dict[float, float] = {}
-    misses: dict[float, np.ndarray] = {}
-    for rel, full in fits.items():
-        miss = np.zeros(len(centre))
-        for f in np.unique(folds):
-            te, tc = folds[:n_e] != f, folds[n_e:] != f
-            sub = _Data(d.xe[te], d.se[te], d.we[te], d.a[tc], d.b[tc], d.sc[tc], d.wc[tc])
-            m = _Model(_design(sub.xe, t), _design(sub.a, t), _design(sub.b, t),
-                       _penalty(len(t) - 1))
-            delta = _solve(m, rel * lam_scale, sub, sigma, lower, full, max_steps=3)
-            nodes = _design(t, t) @ delta
-            test = folds == f
-            s = s_all[test]
-            pred = np.interp(s, nodes, t)
-            pred = np.where(s < nodes[0], t[0] + (s - nodes[0]) * h / delta[0], pred)
-            pred = np.where(s > nodes[-1], t[-1] + (s - nodes[-1]) * h / delta[-1], pred)
-            miss[test] = cv_miss(pred, centre[test], half[test], float(t[-1] - t[0]))
-        scores[rel] = float(np.sum(w_all * miss**2))
-        misses[rel] = miss
-    return scores, misses
+    miss = {rel: np.zeros(len(centre)) for rel in rels}
+    for (rel, f), delta, node in zip(pairs, deltas, nodes, strict=True):
+        test = folds == f
+        s = s_all[test]
+        pred = np.interp(s, node, t)
+        pred = np.where(s < node[0], t[0] + (s - node[0]) * h / delta[0], pred)
+        pred = np.where(s > node[-1], t[-1] + (s - node[-1]) * h / delta[-1], pred)
+        miss[rel][test] = cv_miss(pred, centre[test], half[test], float(t[-1] - t[0]))
+    scores = {rel: float(np.sum(w_all * miss[rel] ** 2)) for rel in rels}
+    return scores, miss
 
 
 def local_mean(at: np.ndarray, x: np.ndarray, values: np.ndarray, w: np.ndarray, width: float,
