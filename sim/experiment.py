@@ -90,7 +90,11 @@ CONFIGS: dict[str, Configuration] = {c.name: c for c in (
     Configuration("paper", "paper-faithful", PAPER_CONTROLLER),
     Configuration("ours", "our defaults", DEFAULT_CONTROLLER),
     Configuration("ours-nopolicy", "ours, no drift policy",
-                  replace(DEFAULT_CONTROLLER, drift_policy="none")),
+                  replace(DEFAULT_CONTROLLER, drift_policy="none", track_offsets="never")),
+    Configuration("ours-notrack", "ours, no offset tracking",
+                  replace(DEFAULT_CONTROLLER, track_offsets="never")),
+    Configuration("ours-everycycle", "ours, tracking every cycle",
+                  replace(DEFAULT_CONTROLLER, track_offsets="every_cycle")),
     Configuration("oracle", "oracle (ours' readings)", DEFAULT_CONTROLLER, oracle=True),
     Configuration("oracle-1", "oracle (1 reading)", PAPER_CONTROLLER, oracle=True),
     # ablations: one change at a time
