@@ -220,7 +220,6 @@ class SensorOps:
     def _explain(self, session: Session, *, mapping: m.Mapping, moved_s: float, at: datetime,
                  actor: str, sensor: m.Sensor) -> None:
         ep = repo.open_drift_episode(session, mapping_id=mapping.id)
-        changed = False
         prop = dict(ep.proposal) if ep is not None and ep.proposal else None
         if ep is not None and prop is not None and prop.get("source") != "sensor":
             left = float(prop["offset_s"]) - moved_s
@@ -229,22 +228,17 @@ class SensorOps:
                 self.svc._episode_action(
                     ep, at, "withdrawn",
                     f"withdrawn: {sensor.channel}'s tracked offset (cell {sensor.cell}) now "
-                    f"takes {moved_s:+.4g} out of the signal, the proposed {prop['offset_s']:+.4g} "
-                    "is explained")
+                    f"takes {moved_s:+.4g} more out of the signal, the proposed "
+                    f"{prop['offset_s']:+.4g} is explained")
+                self.svc._watch_from_now(session, mapping=mapping, episode=ep)
+                repo.bump_revision(session, mapping=mapping, at=at)
             else:
+                # what is left to propose (each applied change is an event of its own)
                 prop["offset_s"] = left
                 ep.proposal = prop
-                self.svc._episode_action(
-                    ep, at, "needs_operator",
-                    f"{sensor.channel}'s tracked offset took {moved_s:+.4g} out of the signal: "
-                    f"the proposal is now {left:+.4g}")
-            changed = True
         if abs(moved_s) >= mapping.noise_band:
             # the residuals the monitor has summed were measured under the old offset
             mapping.drift_monitor = md.Monitor().to_dict()
-            changed = True
-        if changed:
-            repo.bump_revision(session, mapping=mapping, at=at)
 
     def _relearn_step(self, session: Session, *, sensor: m.Sensor,
                       readers: list[tuple[m.Mapping, float]], update: m.SensorUpdate,

@@ -259,3 +259,23 @@ def test_a_mapping_moved_to_another_cell_takes_its_offsets_from_then_on(client):
     reference_readings(client, "T", {"sensor1": [S_REF + 8.0] * NINE}, mapping=b["id"])
     later = estimate(client, a, S_REF)["offsets"]["sensor1"]
     assert later > 0.0
+
+
+def test_a_waiting_proposal_from_residuals_is_withdrawn_once_the_sensor_explains_it(client):
+    from tests.api.test_drift import learn, make_distance
+
+    m = make_distance(client, name="Residual D")
+    learn(client, m, 40, seed=1)
+    learn(client, m, 12, offset=20.0, seed=2)      # 4 bands: more than auto applies itself
+    ep = client.get(f"{API}/mappings/{m['id']}").json()["drift"]
+    assert ep["needs_operator"] and ep["proposal"]["source"] == "residuals"
+    for _ in range(3):
+        reference_readings(client, "default", {"sensor1": [S_REF + 20.0] * NINE},
+                           mapping=m["id"])
+    (after,) = [e for e in client.get(f"{API}/mappings/{m['id']}/drift").json()
+                if e["id"] == ep["id"]]
+    assert not after["needs_operator"] and after["proposal"] is None
+    assert any(a["action"] == "withdrawn" for a in after["actions"])
+    # and what is estimated now has the offset taken out
+    e = estimate(client, m, distance_signal(50.0) + 20.0)
+    assert e["x_est"] == pytest.approx(50.0, abs=8.0)
