@@ -139,3 +139,77 @@ def test_auto_reports_its_choice_and_the_candidates():
     # few tuples: PCHIP, no selection
     few = fit(x[:3], x[:3], kind="auto")
     assert few.kind == "pchip" and few.candidates is None
+
+
+def _random_problem(rng: np.random.Generator, k: int = 24):
+    from changecal.method.smooth import _Data, _design, _Model, _penalty
+
+    t = np.linspace(-1.0, 1.0, k + 1)
+    t[k // 2] = 0.0
+    ne, nc = int(rng.integers(0, 6)), int(rng.integers(1, 8))
+    xe, xc = rng.uniform(-1, 1, ne), rng.uniform(-1, 1, nc)
+    u = rng.uniform(0.01, 0.1, nc)
+    # signals near and far from their windows: far ones are spikes, clipped at HUBER σ
+    d = _Data(xe, rng.normal(0, 1, ne), rng.uniform(0.5, 1, ne), xc - u, xc + u,
+              rng.normal(0, 3, nc) * rng.choice([1.0, 10.0], nc), rng.uniform(0.5, 1, nc))
+    return d, _Model(_design(xe, t), _design(d.a, t), _design(d.b, t), _penalty(k)), k
+
+
+@settings(max_examples=60, derandomize=True, database=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.05, 1.0))
+def test_the_likelihood_gradient_is_the_derivative_of_its_value(seed, sigma):
+    """The solver's line search trusts the gradient: it must be the derivative of the value,
+    spikes (windows far from their signal, continued linearly) included."""
+    from changecal.method.smooth import _terms
+
+    rng = np.random.default_rng(seed)
+    d, m, k = _random_problem(rng)
+    delta = rng.uniform(0.01, 0.3, k)
+
+    def value(v: np.ndarray) -> float:
+        return float(_terms(v[None], m, d, sigma, d.we[None], d.wc[None], full=False)[0][0])
+
+    grad = _terms(delta[None], m, d, sigma, d.we[None], d.wc[None])[1][0]
+    eps = 1e-6
+    numeric = np.array([(value(delta + eps * e) - value(delta - eps * e)) / (2 * eps)
+                        for e in np.eye(k)])
+    assert np.max(np.abs(numeric - grad)) <= 1e-5 * (1.0 + np.max(np.abs(numeric)))
+
+
+@settings(max_examples=20, derandomize=True, database=None)
+@given(st.integers(0, 2**32 - 1))
+def test_problems_solved_together_equal_each_solved_alone(seed):
+    """The penalties and cross-validation folds are solved as one batch: each problem reaches
+    the objective it reaches alone (the points may differ along a flat valley: the sums run in
+    another order)."""
+    from changecal.method.smooth import _solve, _terms
+
+    from changecal.method.smooth import _Data, _design, _Model, _penalty
+
+    rng = np.random.default_rng(seed)
+    k = 24
+    t = np.linspace(-1.0, 1.0, k + 1)
+    t[k // 2] = 0.0
+    curve = sensor(float(rng.uniform(0.5, 2.0)), float(rng.uniform(-0.8, 0.8)))
+    xe, xc = rng.uniform(-1, 1, 12), rng.uniform(-1, 1, 30)
+    u = np.full(30, 0.04)
+    d = _Data(xe, curve(xe) + rng.normal(0, 0.02, 12), np.ones(12), xc - u, xc + u,
+              curve(xc + rng.uniform(-0.04, 0.04, 30)) + rng.normal(0, 0.02, 30), np.ones(30))
+    m = _Model(_design(xe, t), _design(d.a, t), _design(d.b, t), _penalty(k))
+    lower = np.full(k, 1e-4)
+    b = 4
+    lam = 10.0 ** rng.uniform(-2, 3, b)
+    start = rng.uniform(0.01, 0.3, (b, k)) / k
+    we = d.we * (rng.random((b, len(d.we))) < 0.8)
+    wc = d.wc * (rng.random((b, len(d.wc))) < 0.8)
+
+    def objective(i: int, delta: np.ndarray) -> float:
+        data = _terms(delta[None], m, d, 0.02, we[i:i + 1], wc[i:i + 1], full=False)[0][0]
+        return float(data + 0.5 * lam[i] * delta @ m.p @ delta)
+
+    together = _solve(m, lam, d, 0.02, lower, start, we, wc)
+    for i in range(b):
+        alone = _solve(m, lam[i:i + 1], d, 0.02, lower, start[i:i + 1], we[i:i + 1], wc[i:i + 1])
+        a, t = objective(i, alone[0]), objective(i, together[i])
+        assert abs(a - t) <= 1e-5 * (1.0 + abs(a))
+        assert objective(i, together[i]) <= objective(i, np.maximum(start[i], lower))
