@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 import uvicorn
-from hypothesis import settings
 from fastapi.testclient import TestClient
+from hypothesis import settings
 from sqlalchemy import create_engine, text
 
 from changecal.config import Settings

@@ -182,9 +182,7 @@ def test_problems_solved_together_equal_each_solved_alone(seed):
     """The penalties and cross-validation folds are solved as one batch: each problem reaches
     the objective it reaches alone (the points may differ along a flat valley: the sums run in
     another order)."""
-    from changecal.method.smooth import _solve, _terms
-
-    from changecal.method.smooth import _Data, _design, _Model, _penalty
+    from changecal.method.smooth import _Data, _design, _Model, _penalty, _solve, _terms
 
     rng = np.random.default_rng(seed)
     k = 24
