@@ -15,7 +15,10 @@ Excluded, with the reason:
   name a channel; ``range_lo < range_hi``; guidance only when the estimate was wrong; ``s`` or
   ``readings`` but not both; readings must name the mapping's channels; a position or an x
   inside the mapping's range; a tolerance at most the range span; a measured offset only
-  with a right check, within the tolerance and keeping x inside the range); and
+  with a right check, within the tolerance and keeping x inside the range; a reference
+  reading's ``mapping`` must exist, be in the cell and have a reference with a reading of each
+  channel, its ``x_uncertainty`` needs such a mapping reading the channel alone, its
+  ``pose_sigma`` may name only channels that were sent); and
   ``Idempotency-Key`` reused for a different request, which is a 422 by the IETF
   idempotency-key draft (the fuzzer reuses its example key). They are counted apart as
   ``semantic``, not hidden.
@@ -43,7 +46,8 @@ from schemathesis.engine import Status, events, from_schema
 STREAM_PATH = "/api/v1/events/stream"
 EXCLUDED_CHECKS = ["use_after_free"]  # soft delete: see the module docstring
 SEMANTIC_FIELDS = {"signal", "range_lo", "range_hi", "guidance", "s", "readings", "x", "position",
-                   "tuples", "tolerance", "measured_offset", "Idempotency-Key"}
+                   "tuples", "tolerance", "measured_offset", "Idempotency-Key", "mapping",
+                   "x_uncertainty", "pose_sigma"}
 
 
 def _error_fields(body: object) -> list[str]:
