@@ -14,7 +14,10 @@ oracle inverts the true curve (:func:`sim.gp2d12.distance_from_counts`) from the
 readings.
 
 ``python bench/case1_offline.py [--seeds 20] [--readings 1,9] [--kinds auto] [--sensors a,b]``:
-the steady-state rate (executions 51-100) per sensor as a share of the oracle's.
+the steady-state rate (executions 51-100) per sensor as a share of the oracle's, and the
+*expected* share of the function learned after 50 and 100 executions (:func:`expected_share`:
+the learned function against the oracle on a grid of parts × fresh readings), which compares
+two variants with far less sampling noise than 50 grasps do.
 """
 
 from __future__ import annotations
@@ -46,9 +49,24 @@ def _read(cfg: SensorConfig, x: float, m: int, rng: np.random.Generator) -> floa
     return combine(noisy_counts(np.full(m, D_REF + x), cfg, rng))
 
 
+def expected_share(fn, c: SensorConfig, m: int, s_ref: float, seed: int, *,  # noqa: ANN001
+                   tol: float = 10.0, lo: float = -240.0, hi: float = 240.0) -> float:
+    """The learned function's expected success (parts on a grid over the range × 25 draws of
+    the readings each) as a share of the oracle's on the same draws: a figure of the function
+    alone, without the sampling noise of the 50 outcomes of the steady-state window."""
+    rng = np.random.default_rng(10_000 + seed)
+    x = np.repeat(np.linspace(lo, hi, 161), 25)
+    raw = np.array([combine(r) for r in noisy_counts((D_REF + x)[:, None].repeat(m, axis=1),
+                                                      c, rng)])
+    oracle = np.clip(distance_from_counts(raw, c) - D_REF, lo, hi)
+    learned = np.asarray(fn.inverse(raw - s_ref, lo, hi))
+    return float(np.mean(np.abs(learned - x) <= tol)
+                 / max(float(np.mean(np.abs(oracle - x) <= tol)), 1e-9))
+
+
 def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 100,
-        tol: float = 10.0, lo: float = -240.0, hi: float = 240.0, step: float = 10.0
-        ) -> np.ndarray:
+        tol: float = 10.0, lo: float = -240.0, hi: float = 240.0, step: float = 10.0,
+        expected_at: tuple[int, ...] = (50, 100)) -> tuple[np.ndarray, dict[int, float]]:
     rng = np.random.default_rng(seed)
     xs_true = rng.uniform(lo, hi, n)
     s_ref = _read(c, 0.0, 16, rng)
@@ -56,6 +74,7 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
     band = 5.0 if method == "paper" else max(1.0, 3.0 * sigma_comb)
     X, S, U = [], [], []
     ok = np.zeros(n, bool)
+    expected: dict[int, float] = {}
     fn = fit(np.zeros(0), np.zeros(0), kind="linear")
     for i, x in enumerate(xs_true):
         raw = _read(c, x, m, rng)
@@ -79,7 +98,9 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
         fn = fit(np.array(X), np.array(S), kind=kind if method != "paper" else "linear",
                  x_uncertainty=np.array(U), noise_sigma=sigma_comb if method != "paper" else None,
                  domain=(lo, hi))
-    return ok
+        if i + 1 in expected_at:
+            expected[i + 1] = expected_share(fn, c, m, s_ref, seed, tol=tol, lo=lo, hi=hi)
+    return ok, expected
 
 
 def main() -> None:
@@ -97,17 +118,20 @@ def main() -> None:
               f"{args.seeds} seeds")
         for c in curves:
             t0 = time.perf_counter()
-            oracle = [run(c, method="oracle", kind="", m=m, seed=sd)[50:].mean()
+            oracle = [run(c, method="oracle", kind="", m=m, seed=sd)[0][50:].mean()
                       for sd in range(args.seeds)]
             row = [f"{c.name:18s} oracle {np.median(oracle):.3f}"]
             for method in args.methods.split(","):
                 for kind in (args.kinds.split(",") if method != "paper" else ["linear"]):
-                    res = [run(c, method=method, kind=kind, m=m, seed=sd)
-                           for sd in range(args.seeds)]
+                    runs = [run(c, method=method, kind=kind, m=m, seed=sd)
+                            for sd in range(args.seeds)]
+                    res = [r for r, _ in runs]
                     share = [r[50:].mean() / max(o, 1e-9) for r, o in zip(res, oracle, strict=True)]
                     first20 = np.median([20 - r[:20].sum() for r in res])
+                    e50, e100 = (np.mean([e[k] for _, e in runs]) for k in (50, 100))
                     row.append(f"{method}/{kind} {np.median(share):.3f} "
-                               f"[{np.min(share):.2f}] s20={first20:.0f}")
+                               f"[{np.min(share):.2f}] s20={first20:.0f} "
+                               f"expected@50 {e50:.3f} @100 {e100:.3f}")
             print("  ".join(row), f"({time.perf_counter() - t0:.0f}s)", flush=True)
 
 
