@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
 #: The random walk of an offset: about one σ of a reading per this many seconds
 #: (``q = σ² / DRIFT_SECONDS`` per second).
-DRIFT_SECONDS = 60.0
+DRIFT_SECONDS = 120.0
 HISTORY = 50   # updates listed per sensor by default
 
 
@@ -154,15 +154,18 @@ class SensorOps:
         return 1.0
 
     @staticmethod
-    def _pose_value(session: Session, mapping: m.Mapping, channel: str) -> float:
-        """What ``channel`` reads at ``mapping``'s reference pose at offset 0: the newest of
-        its references with a reading of the channel, less the offset applied then."""
+    def _pose_value(session: Session, mapping: m.Mapping, channel: str
+                    ) -> tuple[float, m.Reference]:
+        """What ``channel`` reads at ``mapping``'s reference pose at offset 0 (the newest of
+        its references with a reading of the channel, less the offset applied then), and that
+        reference."""
         if mapping.reference_id is None:
             raise Invalid(f"mapping '{mapping.name}' has no reference yet: record it first",
                           field="mapping")
         for ref in repo.newest_references(session, mapping_id=mapping.id):
             if channel in (ref.readings or {}):
-                return float(ref.readings[channel]) - float((ref.offsets or {}).get(channel, 0.0))
+                return (float(ref.readings[channel])
+                        - float((ref.offsets or {}).get(channel, 0.0)), ref)
         raise Invalid(f"mapping '{mapping.name}''s reference has no reading of '{channel}': its "
                       "pose tells nothing about this channel", field=f"readings.{channel}")
 
@@ -445,12 +448,13 @@ class SensorOps:
             # everything that can be refused is checked before anything is written
             plans = []
             for ch in sorted(body.readings):
-                pose_value = (self._pose_value(session, pose_mapping, ch)
-                              if pose_mapping is not None else None)
-                plans.append((ch, pose_value, self._pose_var(session, body, pose_mapping, ch)))
+                pose = (self._pose_value(session, pose_mapping, ch)
+                        if pose_mapping is not None else None)
+                plans.append((ch, pose, self._pose_var(session, body, pose_mapping, ch)))
             t = now.timestamp()
             out = []
-            for ch, pose_value, pose_var in plans:
+            for ch, pose, pose_var in plans:
+                pose_value = pose[0] if pose is not None else None
                 value = combined.values[ch]
                 readers = self._readers(session, cell, ch)
                 measured = combined.channel_sigma.get(ch)
@@ -461,10 +465,22 @@ class SensorOps:
                 sensor = repo.get_sensor(session, cell=cell, channel=ch, for_update=True)
                 sigma = self._scale(sensor, readers, measured)
                 cfg = self._config(sigma, readers)
+                read_sigma = measured if measured is not None else sigma
+                first = sensor is None and pose is None
                 if sensor is None:
+                    # the offset is 0 at the baseline, known as well as the baseline: the
+                    # reference's readings (and the random walk since it was recorded), or
+                    # this first reading itself
+                    if pose is not None:
+                        ref = pose[1]
+                        var0 = (read_sigma ** 2 / max(1, ref.readings_used) + cfg.process_var
+                                * max(0.0, t - ref.recorded_at.timestamp()))
+                    else:
+                        var0 = mo.observation(body.readings[ch], value, read_sigma, pose_var)[1]
                     sensor = m.Sensor(cell=cell, channel=ch,
                                       baseline=pose_value if pose_value is not None else value,
-                                      offset=0.0, tracker=mo.OffsetTracker.start(cfg).to_dict(),
+                                      offset=0.0,
+                                      tracker=mo.OffsetTracker(variance=var0, t=t).to_dict(),
                                       noise_sigma=measured, created_at=now, updated_at=now,
                                       actor=actor)
                     session.add(sensor)
@@ -474,10 +490,11 @@ class SensorOps:
                                     cell=cell, channel=ch, baseline=sensor.baseline,
                                     from_mapping=body.mapping)
                 baseline = pose_value if pose_value is not None else sensor.baseline
-                y, r = mo.observation(body.readings[ch], baseline,
-                                      measured if measured is not None else sigma, pose_var)
                 tracker = mo.OffsetTracker.from_dict(sensor.tracker)
-                tracker, res = tracker.step(y, r, cfg, t=t)
+                res: mo.StepResult | None = None
+                if not first:   # a first reading without a pose is the baseline, not news
+                    y, r = mo.observation(body.readings[ch], baseline, read_sigma, pose_var)
+                    tracker, res = tracker.step(y, r, cfg, t=t)
                 before = sensor.offset
                 cap = self._cap(readers)
                 if cap is None:
@@ -499,12 +516,12 @@ class SensorOps:
                 session.flush()
                 self._applied_change(session, sensor=sensor, before=before, readers=readers,
                                      update=row, at=now, actor=actor)
-                if res.step:
+                if res is not None and res.step:
                     self._relearn_step(session, sensor=sensor, readers=readers, update=row,
                                        at=now, actor=actor)
                 self._sensor_proposals(session, sensor=sensor, readers=readers, held=held,
-                                       wanted=tracker.offset - before, cap=cap, z=res.z, at=now,
-                                       actor=actor)
+                                       wanted=tracker.offset - before, cap=cap,
+                                       z=res.z if res is not None else 0.0, at=now, actor=actor)
                 out.append(self._public(session, sensor, history=5))
             return sc.ReferenceReadingsPublic(cell=cell, sensors=out)
 

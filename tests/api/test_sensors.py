@@ -50,10 +50,15 @@ def test_an_offset_reaches_every_mapping_of_the_cell_and_no_other(client):
                  noise_band=10.0)
     rot = mapping(client, cell="A", name="Rotation A", ref={"sensor1": 300.0, "sensor2": 300.0})
     b = mapping(client, cell="B", name="Distance B", ref={"sensor1": S_REF})
-    # sensor 1 of cell A reads 4 counts high at the reference pose of Distance A
+    # sensor 1 of cell A reads 4 counts high at the reference pose of Distance A: at once,
+    # 8 σ of the reference's noise, so one reading is an outlier, two that agree a step
+    first = reference_readings(client, "A", {"sensor1": [S_REF + 4.0] * NINE},
+                               mapping=a["id"], note="rod held at p_ref")["sensors"][0]
+    assert first["history"][0]["outlier"] and 0.0 < first["offset"] < 4.0
     out = reference_readings(client, "A", {"sensor1": [S_REF + 4.0] * NINE},
                              mapping=a["id"], note="rod held at p_ref")
     (s1,) = out["sensors"]
+    assert s1["history"][0]["step"]
     assert (s1["cell"], s1["channel"], s1["baseline"]) == ("A", "sensor1", S_REF)
     assert s1["estimate"] == pytest.approx(4.0, abs=0.5)
     assert s1["offset"] == s1["estimate"] and s1["pending"] == 0.0
@@ -79,7 +84,7 @@ def test_an_offset_reaches_every_mapping_of_the_cell_and_no_other(client):
     for m in (a, a2, rot):
         ev = client.get(f"{API}/mappings/{m['id']}/events",
                         params={"kind": "sensor.offset_applied"}).json()
-        assert len(ev) == 1 and ev[0]["data"]["offset"] == pytest.approx(off)
+        assert len(ev) == 2 and ev[-1]["data"]["offset"] == pytest.approx(off)
     assert client.get(f"{API}/mappings/{b['id']}/events",
                       params={"kind": "sensor.offset_applied"}).json() == []
 

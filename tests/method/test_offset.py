@@ -140,6 +140,21 @@ def test_a_step_is_taken_from_outliers_that_agree() -> None:
     assert r3.step and tr.offset == pytest.approx(30.25)
 
 
+def test_a_shift_inside_the_gate_is_a_step_after_a_few_readings() -> None:
+    """Innovations of 2 σ every time never leave the gate, but their sum does: a step."""
+    cfg = _config(1.0)
+    tr = OffsetTracker.start(cfg)
+    for _ in range(200):
+        tr, _ = tr.step(0.0, 1.0, cfg)
+    prior = tr.predicted(cfg)
+    shift = 2.0 * math.sqrt(prior.variance + 1.0)
+    steps = []
+    for _ in range(6):
+        tr, r = tr.step(shift, 1.0, cfg)
+        steps.append(r.step)
+    assert any(steps) and tr.offset == pytest.approx(shift, rel=0.1)
+
+
 def test_reset_keeps_the_counters() -> None:
     cfg = _config(1.0)
     tr = OffsetTracker.start(cfg)
@@ -208,10 +223,11 @@ def test_a_single_spike_moves_it_by_less_than_the_gate_bound(sigma, spike, seed,
     assert abs(after.offset - state.offset) <= bound + 1e-9
     if res.outlier and mode == "reject":
         assert after.offset == state.offset
-    # and the readings after it bring it back: one spike is no step
+    assert not res.step                             # one spike is no step
+    # and the readings after it bring it back (by the filter, or by a step back to them)
     for y in rng.normal(0.0, sigma, 10):
-        after, r2 = after.step(float(y), sigma ** 2, cfg)
-        assert not r2.step
+        after, _ = after.step(float(y), sigma ** 2, cfg)
+    assert abs(after.offset) <= bound + 6.0 * sigma
 
 
 @PROPS

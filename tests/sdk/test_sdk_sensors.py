@@ -25,10 +25,10 @@ def test_reference_readings_reach_every_mapping_of_the_cell(cc):
     cc.record_reference(d, 0.0, {"sensor1": S_REF})
     cc.record_reference(rot, 0.0, {"sensor1": S_REF, "sensor2": 380.0})
     cc.record_reference(other, 0.0, {"sensor1": S_REF})
-    for _ in range(3):
+    for _ in range(8):   # 3 counts at once: one outlier (bounded), then followed
         (s1,) = cc.reference_readings("cell-3", {"sensor1": [S_REF + 3.0] * 9}, mapping="Distance",
                                       x_uncertainty=1.0, note="rod held at p_ref")
-    assert s1.channel == "sensor1" and s1.offset == pytest.approx(3.0, abs=0.3)
+    assert s1.channel == "sensor1" and s1.offset == pytest.approx(3.0, abs=0.3), s1.history
     assert s1.history[0].kind == "reading" and sorted(s1.mappings) == sorted([d.id, rot.id])
     est = cc.get_correction(d, {"sensor1": S_REF + s1.offset})
     assert est.offsets == {"sensor1": pytest.approx(s1.offset)} and est.s == pytest.approx(0.0)

@@ -16,11 +16,13 @@ q·Δ)`` with ``Δ`` the seconds (or the readings) since the last update, observ
   *outlier*: in ``huber`` mode it is counted linearly (its weight is ``gate / |z|``, so it
   moves the offset by at most ``gate · P / √(P + R) ≤ gate · √P``), in ``reject`` mode it does
   not move it at all; either way it is counted.
-- **Steps.** ``step_after`` outliers in a row on the same side that agree with each other
-  (each within ``gate`` σ of the run's mean) are not spikes but a step (a sensor knocked): the
-  offset is set to the precision-weighted mean of those outliers' ``y`` and its variance to
-  theirs, so a step is followed after ``step_after`` readings. An outlier that disagrees with
-  the run starts a new one.
+- **Steps.** A one-sided CUSUM of the innovations, each clipped to the gate, less an allowance
+  ``k`` (0.5), over readings that agree with each other (an outlier more than ``gate`` σ from
+  the run's mean starts a new run), reaching ``h = step_after · (gate − k)`` is a step (a
+  sensor knocked): the offset is set to the precision-weighted mean of the run's ``y`` and its
+  variance to theirs. So ``step_after`` outliers in a row are a step, one is not; a shift
+  inside the gate (which a Kalman filter with a small variance follows only slowly) is one
+  after a few more readings.
 
 Everything is pure: the array functions (:func:`predict`, :func:`observation`,
 :func:`update`, :func:`track`) broadcast over numpy arrays; :class:`OffsetTracker` is a small
@@ -67,7 +69,9 @@ class OffsetConfig:
       uncertainty).
     - ``gate``: ``|z|`` beyond which a reading is an outlier.
     - ``mode``: ``huber`` (an outlier counts linearly) or ``reject`` (it does not count).
-    - ``step_after``: outliers in a row on one side that are a step (≥ 2: one is a spike).
+    - ``step_after``: outliers in a row on one side that are a step (≥ 2: one is a spike);
+      with ``allowance`` (``k``) it sets the run's threshold ``h = step_after · (gate − k)``,
+      which smaller innovations of one sign reach too, after more readings.
     - ``max_var``: the variance never grows beyond this by the random walk alone (a sensor
       not read for a week is uncertain, not infinitely so).
     """
@@ -78,7 +82,12 @@ class OffsetConfig:
     gate: float = 3.0
     mode: GatingMode = "huber"
     step_after: int = 2
+    allowance: float = 0.5
     max_var: float = math.inf
+
+    @property
+    def step_threshold(self) -> float:
+        return self.step_after * (self.gate - self.allowance)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.process_var) and self.process_var >= 0):
@@ -95,6 +104,8 @@ class OffsetConfig:
             raise ValueError("step_after must be at least 2 (one outlier is a spike)")
         if not self.max_var > 0:
             raise ValueError("max_var must be > 0")
+        if not 0 <= self.allowance < self.gate:
+            raise ValueError("allowance must be >= 0 and below the gate")
 
 
 # ----------------------------------------------------------------------------- array functions
@@ -220,8 +231,8 @@ class OffsetTracker:
 
     ``offset``/``variance`` the estimate; ``t`` the time of the last update (seconds, any
     epoch; ``None`` before the first); ``readings`` updates so far; ``outliers`` and
-    ``rejected`` counted; ``run`` the current run of outliers on one side (their ``y`` and
-    ``r``, the sign in ``run_sign``), which becomes a step at ``step_after``.
+    ``rejected`` counted; the current run on one side (``run_sign``, its sum ``run_g``, its
+    readings' ``y`` and ``r``), which becomes a step at ``config.step_threshold``.
     """
 
     offset: float = 0.0
@@ -232,6 +243,7 @@ class OffsetTracker:
     rejected: int = 0
     steps: int = 0
     run_sign: int = 0
+    run_g: float = 0.0
     run_y: tuple[float, ...] = ()
     run_r: tuple[float, ...] = ()
     last_z: float | None = None
@@ -265,30 +277,39 @@ class OffsetTracker:
         z = float(u.z)
         outlier = bool(u.outlier)
         sign = 1 if z > 0 else -1
-        run_sign, run_y, run_r = prior.run_sign, prior.run_y, prior.run_r
+        run_sign, run_g = prior.run_sign, prior.run_g
+        run_y, run_r = prior.run_y, prior.run_r
         offset, variance = float(u.offset), float(u.variance)
         weight = float(u.weight)
         step = False
-        if outlier:
-            if run_sign != sign or not _agrees(run_y, run_r, float(y), float(r), config.gate):
-                # a run is of outliers that agree with each other: this one starts a new one
-                run_sign, run_y, run_r = sign, (), ()
-            run_y, run_r = run_y + (float(y),), run_r + (max(float(r), 1e-12),)
-            if len(run_y) >= config.step_after:
-                # a step: the outliers agree with each other, not with the old offset
-                prec = np.asarray([1.0 / v for v in run_r])
-                offset = float(np.dot(prec, run_y) / prec.sum())
-                variance = float(1.0 / prec.sum())
-                weight, step = 1.0, True
-                run_sign, run_y, run_r = 0, (), ()
-        else:
-            run_sign, run_y, run_r = 0, (), ()
+        # the run: a one-sided CUSUM of the innovations (clipped to the gate, so that one
+        # outlier adds at most gate − k), of readings that agree with each other
+        push = min(abs(z), config.gate) - config.allowance
+        yy, rr = float(y), max(float(r), 1e-12)
+        if run_sign == sign and (not outlier or _agrees(run_y, run_r, yy, rr, config.gate)):
+            run_g += push
+            run_y, run_r = run_y + (yy,), run_r + (rr,)
+        elif run_sign == -sign and run_g - push - 2 * config.allowance > 0:
+            run_g -= push + 2 * config.allowance     # the other side: the run shrinks
+            run_y, run_r = run_y + (yy,), run_r + (rr,)
+        else:                                        # a new run (an outlier that disagrees
+            run_sign, run_g = sign, push             # with the run starts one too)
+            run_y, run_r = (yy,), (rr,)
+        if run_g <= 0:
+            run_sign, run_g, run_y, run_r = 0, 0.0, (), ()
+        elif run_g >= config.step_threshold - 1e-9:
+            # a step: the readings of the run agree with each other, not with the old offset
+            prec = np.asarray([1.0 / v for v in run_r])
+            offset = float(np.dot(prec, run_y) / prec.sum())
+            variance = float(1.0 / prec.sum())
+            weight, step = 1.0, True
+            run_sign, run_g, run_y, run_r = 0, 0.0, (), ()
         rejected = outlier and not step and (config.mode == "reject")
         new = replace(
             prior, offset=offset, variance=variance, t=t if t is not None else prior.t,
             readings=prior.readings + 1, outliers=prior.outliers + outlier,
             rejected=prior.rejected + rejected, steps=prior.steps + step, run_sign=run_sign,
-            run_y=run_y, run_r=run_r, last_z=z)
+            run_g=run_g, run_y=run_y, run_r=run_r, last_z=z)
         return new, StepResult(y=float(y), r=float(r), prior=prior.offset,
                                prior_var=prior.variance, offset=offset, variance=variance, z=z,
                                weight=weight, outlier=outlier, step=step, rejected=rejected)
@@ -298,7 +319,8 @@ class OffsetTracker:
         """Start afresh at ``offset`` (an operator's reset): the counters stay, the variance
         is the initial one, any run of outliers is forgotten."""
         return replace(self, offset=float(offset), variance=config.initial_var,
-                       t=t if t is not None else self.t, run_sign=0, run_y=(), run_r=(),
+                       t=t if t is not None else self.t, run_sign=0, run_g=0.0, run_y=(),
+                       run_r=(),
                        last_z=None)
 
     def to_dict(self) -> dict[str, Any]:
@@ -317,6 +339,7 @@ class OffsetTracker:
                    t=None if t is None else float(t), readings=int(data.get("readings", 0)),
                    outliers=int(data.get("outliers", 0)), rejected=int(data.get("rejected", 0)),
                    steps=int(data.get("steps", 0)), run_sign=int(data.get("run_sign", 0)),
+                   run_g=float(data.get("run_g", 0.0)),
                    run_y=tuple(float(v) for v in data.get("run_y", ())),
                    run_r=tuple(float(v) for v in data.get("run_r", ())),
                    last_z=None if z is None else float(z))
