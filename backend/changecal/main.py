@@ -14,7 +14,7 @@ from fastapi.staticfiles import StaticFiles
 from changecal import __version__
 from changecal.api import errors
 from changecal.api.guard import HostCheck, RequestGuard
-from changecal.api.routes import attempts, history, loops, mappings, system, tuples
+from changecal.api.routes import attempts, history, loops, mappings, sensors, system, tuples
 from changecal.config import Settings, get_settings
 from changecal.db import Database
 from changecal.events import Notifier
@@ -103,7 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
     app.add_middleware(HostCheck, allowed=settings.allowed_host_names)
-    for module in (mappings, attempts, loops, tuples, history, system):
+    for module in (mappings, attempts, loops, tuples, sensors, history, system):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(mappings.drift_router, prefix=API_PREFIX)
 

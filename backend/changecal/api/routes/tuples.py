@@ -81,9 +81,3 @@ def get_change_function(
         at = at.replace(tzinfo=UTC)
     return svc.change_function(mapping_id, at=at, points=points)
 
-
-# The sensors' routes (/cells/...) ride on this router: main.py includes each module's router,
-# and this one is included without a prefix.
-from changecal.api.routes import sensors as _sensors  # noqa: E402
-
-router.include_router(_sensors.router)
