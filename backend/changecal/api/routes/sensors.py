@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Query
+from pydantic import AfterValidator
 
 from changecal.api.deps import Controller, IdemKey, Operator, ServiceDep, Viewer
 from changecal.api.routes import ERRORS
@@ -20,7 +21,8 @@ from changecal.schemas import (
 
 router = APIRouter(prefix="/cells", tags=["sensors"], responses=ERRORS)
 Cell = Annotated[str, Path(min_length=1, max_length=200, pattern=CELL_PATTERN,
-                           description="The cell's name (a mapping's `cell`).")]
+                           description="The cell's name (a mapping's `cell`)."),
+                 AfterValidator(str.strip)]   # as a mapping's cell is stored
 ChannelName = Annotated[str, Path(pattern=CHANNEL_PATTERN,
                                   description="The channel, as the signals name it.")]
 
@@ -32,7 +34,7 @@ def post_reference_readings(body: ReferenceReadingsIn, svc: ServiceDep, who: Con
     reference moment): each channel's tracked offset is updated, and the offset applied to
     every mapping of the cell that reads it follows it (by at most `max_step` per update; a
     larger change waits for an operator on those mappings' drift episodes)."""
-    return svc.sensors.reference_readings(cell.strip(), body, actor=who.actor, idem=idem)
+    return svc.sensors.reference_readings(cell, body, actor=who.actor, idem=idem)
 
 
 @router.get("/{cell}/sensors", name="list_sensors")
@@ -42,7 +44,7 @@ def list_sensors(svc: ServiceDep, _who: Viewer, cell: Cell,
                  ) -> list[SensorPublic]:
     """The cell's tracked sensors: the applied offset, the tracker's estimate and its
     uncertainty, and their history. 404 for a cell with no mapping and no sensor."""
-    return svc.sensors.list_sensors(cell.strip(), history=history)
+    return svc.sensors.list_sensors(cell, history=history)
 
 
 @router.post("/{cell}/sensors/{channel}/reset", name="reset_sensor")
@@ -50,11 +52,11 @@ def reset_sensor(body: SensorResetIn, svc: ServiceDep, who: Operator, idem: Idem
                  cell: Cell, channel: ChannelName) -> SensorPublic:
     """Set the sensor's offset (0: its baseline again) for every mapping of the cell; the
     tracker starts afresh there. Undo with `POST .../reset/undo`."""
-    return svc.sensors.reset(cell.strip(), channel, body, actor=who.actor, idem=idem)
+    return svc.sensors.reset(cell, channel, body, actor=who.actor, idem=idem)
 
 
 @router.post("/{cell}/sensors/{channel}/reset/undo", name="undo_sensor_reset")
 def undo_sensor_reset(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
                       cell: Cell, channel: ChannelName) -> SensorPublic:
     """Put the sensor back as it stood before its newest reset not undone yet. 409 if none."""
-    return svc.sensors.undo_reset(cell.strip(), channel, body, actor=who.actor, idem=idem)
+    return svc.sensors.undo_reset(cell, channel, body, actor=who.actor, idem=idem)
