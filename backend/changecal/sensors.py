@@ -95,13 +95,20 @@ class SensorOps:
 
     # ------------------------------------------------------------------ used by every answer
 
-    def applied(self, session: Session, mapping: m.Mapping, ref: m.Reference | None) -> Applied:
-        """The offsets to subtract from ``mapping``'s readings, relative to reference ``ref``
-        (``None``: the mapping has none yet; then nothing is subtracted)."""
-        if ref is None:
+    def applied(self, session: Session, mapping: m.Mapping) -> Applied:
+        """The offsets to subtract from ``mapping``'s readings now, relative to its current
+        reference (none yet: nothing is subtracted). On every estimate: the reference is
+        read only when a channel of the signal is tracked."""
+        if mapping.reference_id is None:
             return NONE
         coeff = terms(mapping)
-        current = repo.sensor_offsets(session, cell=mapping.cell)
+        current = {ch: v for ch, v in repo.sensor_offsets(session, cell=mapping.cell).items()
+                   if ch in coeff}
+        if not current:
+            return Applied(mapping.reference_id, {}, 0.0)
+        ref = repo.get_reference(session, reference_id=mapping.reference_id)
+        if ref is None:
+            return NONE
         base = ref.offsets or {}
         out = {ch: current[ch] - float(base.get(ch, 0.0)) for ch in coeff if ch in current}
         return Applied(ref.id, out, float(sum(coeff[ch] * v for ch, v in out.items())))

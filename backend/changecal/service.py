@@ -471,9 +471,7 @@ class CalibrationService:
     def _applied(self, session: Session, mapping: m.Mapping) -> Applied:
         """The sensor offsets to take out of the mapping's readings now, relative to its
         current reference (``changecal.sensors``)."""
-        ref = (repo.get_reference(session, reference_id=mapping.reference_id)
-               if mapping.reference_id else None)
-        return self.sensors.applied(session, mapping, ref)
+        return self.sensors.applied(session, mapping)
 
     @staticmethod
     def _require_case(mapping: m.Mapping, *, loop: bool) -> None:
@@ -1654,10 +1652,10 @@ class CalibrationService:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, for_update=True)
             values: list[tuple[float, float, float, str]] = []
             errors: list[tuple[str, str]] = []
+            applied = self._applied(session, mapping)   # the same for every tuple
             for i, item in enumerate(body.tuples):
                 try:
-                    values.append(self._seed_value(mapping, item, f"tuples.{i}",
-                                                   self._applied(session, mapping)))
+                    values.append(self._seed_value(mapping, item, f"tuples.{i}", applied))
                 except Invalid as exc:
                     errors.extend(exc.errors)
             if errors:
