@@ -59,6 +59,7 @@ import numpy as np
 
 from .cell import CellConfig
 from .controller import ExecutionRecord, MappingNames
+from .results import ROLL, WINDOW, clean, executions_until_recovery, json_default, seed_stat, window_rate
 from .scenarios import Scenario, get_scenario
 
 __all__ = [
@@ -71,8 +72,6 @@ __all__ = [
     "DriftRun",
     "drift_begin_time",
     "begin_index",
-    "window_rate",
-    "executions_until_recovery",
     "execution_of",
     "rolling_rate",
     "drift_metrics",
@@ -86,8 +85,6 @@ __all__ = [
 
 DRIFT_SCENARIOS = ("paper", "drift-step", "drift-warmup", "drift-fixture")
 DRIFT_CONFIGS = ("paper", "ours-nopolicy", "ours", "oracle")
-WINDOW = 20               # executions from the drift's beginning that the rates are taken over
-ROLL = 10                 # the rolling window of the recovery criterion
 RECOVERY_FRACTION = 0.95  # of the oracle's ceiling
 CONTROL_TIME_S = 600.0    # the no-drift scenario's "beginning" (the step scenarios' step time)
 TABLE2_BAND_COUNTS = 5.0  # the Distance noise band of Table 2 (the warm-up's beginning)
@@ -126,30 +123,6 @@ def begin_index(t_start: np.ndarray | list[float], t_begin: float) -> int | None
 
 
 # ----------------------------------------------------------------------------- pure metrics
-
-
-def window_rate(success: np.ndarray | list[bool], start: int | None, length: int = WINDOW
-                ) -> float:
-    """Mean of ``success[start:start + length]`` (fewer at the end); NaN if empty."""
-    if start is None:
-        return math.nan
-    s = np.asarray(success, dtype=float)[start:start + length]
-    return float(s.mean()) if len(s) else math.nan
-
-
-def executions_until_recovery(success: np.ndarray | list[bool], start: int | None,
-                              threshold: float, window: int = ROLL) -> int | None:
-    """The smallest ``k >= 0`` such that the ``window`` executions ``start + k`` …
-    ``start + k + window - 1`` succeed at a rate of at least ``threshold``: the executions lost
-    after the drift began before the rate is back (0: it never dropped). None if no complete
-    window after ``start`` reaches it."""
-    if start is None:
-        return None
-    s = np.asarray(success, dtype=float)
-    for k in range(0, max(0, len(s) - start - window + 1)):
-        if s[start + k:start + k + window].mean() >= threshold - 1e-12:
-            return k
-    return None
 
 
 def rolling_rate(success: np.ndarray | list[bool], window: int = ROLL) -> np.ndarray:
@@ -354,7 +327,6 @@ def drift_metrics(run: DriftRun, ceiling: float) -> dict[str, Any]:
 def summarise_drift(runs: list[DriftRun]) -> dict[str, Any]:
     """Per scenario: the oracle's ceiling, and per configuration every metric's median, min,
     max over seeds (``never``: how many seeds had None, which counts as n + 1)."""
-    from .experiment import _stat
 
     out: dict[str, Any] = {}
     for sc in dict.fromkeys(r.scenario for r in runs):
@@ -369,7 +341,7 @@ def summarise_drift(runs: list[DriftRun]) -> dict[str, Any]:
         per_cfg: dict[str, Any] = {}
         for cfg in dict.fromkeys(r.config for r in mine):
             ms = [drift_metrics(r, ceiling) for r in mine if r.config == cfg]
-            per_cfg[cfg] = {k: _stat([m[k] for m in ms], n) for k in ms[0]}
+            per_cfg[cfg] = {k: seed_stat([m[k] for m in ms], n) for k in ms[0]}
             per_cfg[cfg]["seeds"] = len(ms)
             per_cfg[cfg]["per_seed"] = ms
         out[sc] = {"ceiling": ceiling, "threshold": RECOVERY_FRACTION * ceiling, "n": n,
@@ -477,7 +449,7 @@ def drift_targets(summary: dict[str, Any]) -> list[tuple[str, bool | None, str]]
 
 def drift_main(args: Any) -> int:
     """The ``--drift`` mode of :func:`sim.experiment.main` (``args`` from its parser)."""
-    from .experiment import _clean, _json_default, service_for
+    from .experiment import service_for
 
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     n = args.executions
@@ -511,8 +483,8 @@ def drift_main(args: Any) -> int:
            "summary": summary,
            "targets": [{"target": t, "met": ok, "numbers": s} for t, ok, s in tg],
            "runs": [r.to_dict() for r in runs], "figures": figures}
-    (out / "drift-results.json").write_text(json.dumps(_clean(doc), indent=1,
-                                                       default=_json_default, allow_nan=False))
+    (out / "drift-results.json").write_text(json.dumps(clean(doc), indent=1,
+                                                       default=json_default, allow_nan=False))
     (out / "drift-table.txt").write_text(tables + "\n\n" + "\n".join(
         f"[{'met' if ok else 'NOT met'}] {t}: {s}" for t, ok, s in tg) + "\n")
     print(f"Results: {out / 'drift-results.json'}", file=sys.stdout)

@@ -68,6 +68,7 @@ from .controller import (
     ServiceBrain,
     SimulatedPerson,
 )
+from .results import clean, json_default, seed_stat
 from .scenarios import Scenario, get_scenario, scenario_names
 
 __all__ = ["Configuration", "CONFIGS", "RunResult", "run_one", "metrics", "summarise",
@@ -306,26 +307,13 @@ def metrics(records: list[ExecutionRecord]) -> dict[str, Any]:
     }
 
 
-def _stat(values: list[float | None], n: int) -> dict[str, Any]:
-    """Median, min, max, mean over seeds; None (never) counts as n + 1 for the order
-    statistics; NaN (not defined for that seed) is left out (all NaN: NaN)."""
-    never = sum(v is None for v in values)
-    arr = np.array([n + 1 if v is None else v for v in values], dtype=float)
-    arr = arr[np.isfinite(arr)]
-    if not len(arr):
-        return {"median": math.nan, "min": math.nan, "max": math.nan, "mean": math.nan,
-                "never": never, "values": list(values)}
-    return {"median": float(np.median(arr)), "min": float(arr.min()), "max": float(arr.max()),
-            "mean": float(arr.mean()), "never": never, "values": list(values)}
-
-
 def summarise(runs: list[RunResult], n: int) -> dict[str, dict[str, Any]]:
     by: dict[str, list[dict[str, Any]]] = {}
     for r in runs:
         by.setdefault(r.config, []).append(metrics(r.records))
     out: dict[str, dict[str, Any]] = {}
     for cfg, ms in by.items():
-        out[cfg] = {key: _stat([m[key] for m in ms], n) for key in ms[0] if key != "n"}
+        out[cfg] = {key: seed_stat([m[key] for m in ms], n) for key in ms[0] if key != "n"}
         out[cfg]["seeds"] = len(ms)
     return out
 
@@ -560,32 +548,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nFigures: {', '.join(sorted(figures.get('files', [])))} in {out}/")
     doc = results_json(runs, summary, {"n": args.executions, "seeds": seeds, "configs": configs,
                                        "scenario": args.scenario}, figures)
-    (out / "results.json").write_text(json.dumps(_clean(doc), indent=1, default=_json_default,
+    (out / "results.json").write_text(json.dumps(clean(doc), indent=1, default=json_default,
                                                  allow_nan=False))
     (out / "table.txt").write_text(table + "\n")
     print(f"Results: {out / 'results.json'}")
     return 0
-
-
-def _clean(o: Any) -> Any:
-    """JSON has no NaN or infinity: they become null."""
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.generic):
-        return _clean(o.item())
-    return o
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 if __name__ == "__main__":

@@ -52,16 +52,8 @@ import numpy as np
 from changecal.sdk import ChangeCal
 
 from .controller import DEFAULT_CONTROLLER, PAPER_CONTROLLER, ExecutionRecord, MappingNames
-from .drift_experiment import executions_until_recovery, window_rate
-from .experiment import (
-    Configuration,
-    Progress,
-    _clean,
-    _stat,
-    command_line,
-    run_one,
-    service_for,
-)
+from .experiment import Configuration, Progress, command_line, run_one, service_for
+from .results import clean, executions_until_recovery, seed_stat, window_rate
 from .scenarios import zoo_scenario
 from .zoo import ZOO, zoo_names
 
@@ -180,7 +172,7 @@ def summarise_zoo(runs: list[ZooRun], n: int) -> dict[str, dict[str, dict[str, A
             for r in (x for x in runs if x.sensor == sensor and x.config == cfg):
                 oracle = by.get((sensor, ORACLE_OF.get(cfg, cfg), r.seed))
                 ms.append(zoo_run_metrics(r, oracle))
-            out[sensor][cfg] = {k: _stat([m[k] for m in ms], n) for k in ms[0]}
+            out[sensor][cfg] = {k: seed_stat([m[k] for m in ms], n) for k in ms[0]}
             out[sensor][cfg]["seeds"] = len(ms)
     return out
 
@@ -390,7 +382,7 @@ def zoo_main(args: Any) -> int:
         "targets": [{"target": t, "met": ok, "numbers": v} for t, ok, v in checks],
         "runs": [asdict(r) for r in runs],
     }
-    (out / "zoo-results.json").write_text(json.dumps(_clean(doc), indent=1, allow_nan=False))
+    (out / "zoo-results.json").write_text(json.dumps(clean(doc), indent=1, allow_nan=False))
     print(f"\nWrote {out / 'zoo-table.txt'}, {out / 'zoo-results.json'}, {fig} "
           f"({wall:.0f} s)")
     return 0

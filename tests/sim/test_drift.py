@@ -17,12 +17,11 @@ from sim.drift_experiment import (
     drift_begin_time,
     drift_metrics,
     execution_of,
-    executions_until_recovery,
     rolling_rate,
     run_drift_one,
-    window_rate,
 )
 from sim.gp2d12 import GP2D12_CONFIG, Drift
+from sim.results import executions_until_recovery, window_rate
 from sim.scenarios import get_scenario
 
 # ----------------------------------------------------------------------------- pure metrics

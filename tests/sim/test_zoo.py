@@ -229,14 +229,16 @@ def test_zoo_run_keeps_the_service_drift_counts() -> None:
 
 
 def test_sim_modules_import_without_a_circle() -> None:
-    """experiment dispatches --zoo and --drift lazily: neither imports the other at load."""
+    """experiment dispatches --zoo and --drift lazily: neither imports the other at load; the
+    zoo and drift experiments share their helpers through sim.results, not each other."""
     import subprocess
     import sys
 
     code = ("import sys; import sim.experiment; "
             "assert 'sim.zoo_experiment' not in sys.modules; "
             "assert 'sim.drift_experiment' not in sys.modules; "
-            "import sim.zoo_experiment")
+            "import sim.zoo_experiment; "
+            "assert 'sim.drift_experiment' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
