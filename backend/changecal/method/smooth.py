@@ -234,11 +234,11 @@ def _solve(m: _Model, lam: np.ndarray, d: _Data, sigma: float, lower: np.ndarray
         free = ~((x <= lower * (1.0 + 1e-9)) & (grad > 0))
         g = np.where(free, grad, 0.0)
         h_free = np.where(free[:, :, None] & free[:, None, :], hess, 0.0) + eye * ~free[:, :, None]
+        scaled = -grad / np.maximum(np.diagonal(hess, axis1=1, axis2=2), 1e-300)
         try:
             newton = -np.linalg.solve(h_free, g[:, :, None])[:, :, 0]
         except np.linalg.LinAlgError:
-            newton = -g / np.maximum(np.diagonal(hess, axis1=1, axis2=2), 1e-300)
-        scaled = -grad / np.maximum(np.diagonal(hess, axis1=1, axis2=2), 1e-300)
+            newton = np.where(free, scaled, 0.0)
         moved = np.zeros(len(rows), dtype=bool)
         new, new_value = x.copy(), value.copy()
         for direction in (newton, scaled):
