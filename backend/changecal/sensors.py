@@ -70,7 +70,7 @@ def terms(mapping: m.Mapping) -> dict[str, float]:
     """The channels of the mapping's signal and their coefficients (none that is 0)."""
     from changecal.service import _expression
 
-    return {ch: float(c) for ch, c in _expression(mapping.signal).terms if c}
+    return {ch: float(c) for ch, c in _expression(mapping.signal).terms}
 
 
 def reference_shift(mapping: m.Mapping, old: dict[str, Any] | None,
@@ -85,6 +85,19 @@ def reference_shift(mapping: m.Mapping, old: dict[str, Any] | None,
 def _channel_band(mapping: m.Mapping, coefficient: float) -> float:
     """The mapping's noise band per unit of one channel of its signal."""
     return mapping.noise_band / abs(coefficient)
+
+
+def _min_band(readers: list[tuple[m.Mapping, float]]) -> float | None:
+    """The smallest noise band per unit of the channel among the mappings that read it (None:
+    no mapping reads it)."""
+    return min((_channel_band(mm, c) for mm, c in readers), default=None)
+
+
+def _proposes(episode: m.DriftEpisode | None, sensor: m.Sensor) -> bool:
+    """Whether ``episode`` waits for an operator on a proposal of this sensor's offset."""
+    prop = episode.proposal if episode is not None else None
+    return (prop is not None and prop.get("source") == "sensor"
+            and prop.get("cell") == sensor.cell and prop.get("channel") == sensor.channel)
 
 
 class SensorOps:
@@ -132,10 +145,8 @@ class SensorOps:
 
     def _cap(self, readers: list[tuple[m.Mapping, float]]) -> float | None:
         """The most the applied offset changes in one update (None: no mapping reads it)."""
-        if not readers:
-            return None
-        return self.svc.settings.drift_auto_max_bands * min(_channel_band(mm, c)
-                                                             for mm, c in readers)
+        band = _min_band(readers)
+        return None if band is None else self.svc.settings.drift_auto_max_bands * band
 
     @staticmethod
     def _config(sigma: float, readers: list[tuple[m.Mapping, float]]) -> mo.OffsetConfig:
@@ -143,7 +154,9 @@ class SensorOps:
         about one σ a minute, and starts known to within the smallest noise band per unit of
         the channel among the mappings that read it (3 σ without any)."""
         var = max(sigma, 1e-9) ** 2
-        band = min((_channel_band(mm, c) for mm, c in readers), default=3.0 * sigma)
+        band = _min_band(readers)
+        if band is None:
+            band = 3.0 * sigma
         return mo.OffsetConfig(process_var=var / DRIFT_SECONDS, per="second",
                                initial_var=max(var, band ** 2))
 
@@ -156,9 +169,8 @@ class SensorOps:
             return sensor.noise_sigma
         if measured:
             return measured
-        if readers:
-            return min(_channel_band(mm, c) for mm, c in readers) / 3.0
-        return 1.0
+        band = _min_band(readers)
+        return band / 3.0 if band is not None else 1.0
 
     @staticmethod
     def _pose_value(session: Session, mapping: m.Mapping, channel: str
@@ -313,10 +325,7 @@ class SensorOps:
         gap = estimate - sensor.offset
         for mapping, c in readers:
             ep = repo.open_drift_episode(session, mapping_id=mapping.id)
-            ours = (ep is not None and ep.proposal is not None
-                    and ep.proposal.get("source") == "sensor"
-                    and ep.proposal.get("cell") == sensor.cell
-                    and ep.proposal.get("channel") == sensor.channel)
+            ours = _proposes(ep, sensor)
             if held:
                 fn = self.svc._fitted(session, mapping)
                 offset_s = c * gap
@@ -388,14 +397,12 @@ class SensorOps:
             self.svc._watch_from_now(session, mapping=mapping, episode=episode)
         repo.bump_revision(session, mapping=mapping, at=at)
 
-    def _end_waits(self, session: Session, *, sensor: m.Sensor, at: datetime, actor: str,
+    def _end_waits(self, session: Session, *, sensor: m.Sensor,
+                   readers: list[tuple[m.Mapping, float]], at: datetime, actor: str,
                    status: str, message: str, skip: int | None = None) -> None:
-        for mapping, _ in self._readers(session, sensor.cell, sensor.channel):
+        for mapping, _ in readers:
             ep = repo.open_drift_episode(session, mapping_id=mapping.id)
-            if (ep is None or ep.id == skip or ep.proposal is None
-                    or ep.proposal.get("source") != "sensor"
-                    or ep.proposal.get("cell") != sensor.cell
-                    or ep.proposal.get("channel") != sensor.channel):
+            if ep is None or ep.id == skip or not _proposes(ep, sensor):
                 continue
             self._end_wait(session, mapping=mapping, episode=ep, at=at, actor=actor,
                            status=status, message=message)
@@ -465,10 +472,10 @@ class SensorOps:
                 value = combined.values[ch]
                 readers = self._readers(session, cell, ch)
                 measured = combined.channel_sigma.get(ch)
-                if measured is not None and readers:
+                band = _min_band(readers)
+                if measured is not None and band is not None:
                     # quantised readings can show no spread at all (as for a mapping's noise)
-                    measured = max(measured, min(_channel_band(mm, c) for mm, c in readers)
-                                   / mr.NOISE_FLOOR_BANDS)
+                    measured = mr.floored_sigma(measured, band)
                 sensor = repo.get_sensor(session, cell=cell, channel=ch, for_update=True)
                 sigma = self._scale(sensor, readers, measured)
                 cfg = self._config(sigma, readers)
@@ -529,7 +536,7 @@ class SensorOps:
                 self._sensor_proposals(session, sensor=sensor, readers=readers, held=held,
                                        wanted=tracker.offset - before, cap=cap,
                                        z=res.z if res is not None else 0.0, at=now, actor=actor)
-                out.append(self._public(session, sensor, history=5))
+                out.append(self._public(session, sensor, history=5, readers=readers))
             return sc.ReferenceReadingsPublic(cell=cell, sensors=out)
 
         return self.svc._write(actor=actor, idem=idem, out=sc.ReferenceReadingsPublic, work=work)
@@ -561,9 +568,10 @@ class SensorOps:
             session.flush()
             self._applied_change(session, sensor=sensor, before=before, readers=readers,
                                  update=row, at=now, actor=actor, kind="sensor.reset")
-            self._end_waits(session, sensor=sensor, at=now, actor=actor, status="dismissed",
+            self._end_waits(session, sensor=sensor, readers=readers, at=now, actor=actor,
+                            status="dismissed",
                             message=f"{channel} was reset to {body.offset:+.4g} by {actor}")
-            return self._public(session, sensor)
+            return self._public(session, sensor, readers=readers)
 
         return self.svc._write(actor=actor, idem=idem, out=sc.SensorPublic, work=work)
 
@@ -594,7 +602,7 @@ class SensorOps:
             session.flush()
             self._applied_change(session, sensor=sensor, before=before, readers=readers,
                                  update=row, at=now, actor=actor, kind="sensor.reset_undone")
-            return self._public(session, sensor)
+            return self._public(session, sensor, readers=readers)
 
         return self.svc._write(actor=actor, idem=idem, out=sc.SensorPublic, work=work)
 
@@ -621,7 +629,8 @@ class SensorOps:
         session.flush()
         self._applied_change(session, sensor=sensor, before=before, readers=readers,
                              update=row, at=at, actor=actor)
-        self._end_waits(session, sensor=sensor, at=at, actor=actor, status="resolved",
+        self._end_waits(session, sensor=sensor, readers=readers, at=at, actor=actor,
+                        status="resolved",
                         message=f"applied by {actor}: {sensor.channel}'s offset is now "
                                 f"{sensor.offset:+.4g}" + (f" ({reason})" if reason else ""))
 
@@ -644,16 +653,20 @@ class SensorOps:
                                      before=sensor.offset, state_before=state,
                                      note=f"drift episode {episode_id} dismissed"
                                           + (f": {reason}" if reason else "")))
-        self._end_waits(session, sensor=sensor, at=at, actor=actor, status="dismissed",
+        self._end_waits(session, sensor=sensor, readers=readers, at=at, actor=actor,
+                        status="dismissed",
                         message=f"dismissed by {actor}" + (f": {reason}" if reason else ""),
                         skip=episode_id)
 
     # ------------------------------------------------------------------ public view
 
-    def _public(self, session: Session, sensor: m.Sensor, history: int = HISTORY
-                ) -> sc.SensorPublic:
+    def _public(self, session: Session, sensor: m.Sensor, history: int = HISTORY,
+                readers: list[tuple[m.Mapping, float]] | None = None) -> sc.SensorPublic:
+        """The sensor as the API shows it (``readers``: its cell's mappings that read it, when
+        the caller has them already)."""
         tracker = mo.OffsetTracker.from_dict(sensor.tracker)
-        readers = self._readers(session, sensor.cell, sensor.channel)
+        if readers is None:
+            readers = self._readers(session, sensor.cell, sensor.channel)
         waiting = False
         for mapping, _ in readers:
             ep = repo.open_drift_episode(session, mapping_id=mapping.id)
