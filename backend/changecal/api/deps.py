@@ -9,7 +9,6 @@ from typing import Annotated
 
 from fastapi import Depends, Header, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from fastapi.security.utils import get_authorization_scheme_param
 
 from changecal.config import Settings, get_settings
 from changecal.errors import Forbidden, Unauthorized
@@ -24,7 +23,8 @@ def get_service(request: Request) -> CalibrationService:
 ServiceDep = Annotated[CalibrationService, Depends(get_service)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
-_bearer = HTTPBearer(auto_error=False, description="An API token: `Authorization: Bearer cc_…`")
+# The routes' security scheme (in the OpenAPI schema), and how the guard reads the token too.
+bearer = HTTPBearer(auto_error=False, description="An API token: `Authorization: Bearer cc_…`")
 
 
 @dataclass(frozen=True)
@@ -48,21 +48,14 @@ def tokens_required_for(settings: Settings, headers: Mapping[str, str]) -> bool:
     return settings.tokens_required or came_through_proxy(headers)
 
 
-def bearer_token(authorization: str | None) -> str | None:
-    """The token of an ``Authorization: Bearer …`` header, as FastAPI's HTTPBearer reads it."""
-    scheme, credentials = get_authorization_scheme_param(authorization)
-    if not (authorization and scheme and credentials) or scheme.lower() != "bearer":
-        return None
-    return credentials
-
-
-def authenticate(service: CalibrationService, settings: Settings, token: str | None,
+def authenticate(service: CalibrationService, settings: Settings,
+                 credentials: HTTPAuthorizationCredentials | None,
                  headers: Mapping[str, str]) -> Principal:
     """Who calls: the token's holder, or, open (loopback, no tokens required) and not through a
     proxy, a caller without a token acts as admin. Raises Unauthorized otherwise. The routes (by
     ``get_principal``) and the guard in front of the body (``api.guard``) both ask this."""
-    if token is not None:
-        row = service.authenticate(token)
+    if credentials is not None:
+        row = service.authenticate(credentials.credentials)
         if row is None:
             raise Unauthorized("the API token is unknown or revoked")
         return Principal(actor=f"{row.name} (token {row.id})", role=Role(row.role))
@@ -78,14 +71,13 @@ def authenticate(service: CalibrationService, settings: Settings, token: str | N
 def get_principal(
     service: ServiceDep,
     request: Request,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
 ) -> Principal:
     """Who calls (see ``authenticate``); a write was authenticated by the guard already."""
     known = request.scope.get("state", {}).get(PRINCIPAL_STATE)
     if isinstance(known, Principal):
         return known
-    token = credentials.credentials if credentials is not None else None
-    return authenticate(service, request.app.state.settings, token, request.headers)
+    return authenticate(service, request.app.state.settings, credentials, request.headers)
 
 
 def require(role: Role):  # noqa: ANN201

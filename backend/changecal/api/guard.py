@@ -28,8 +28,9 @@ from typing import Any
 
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import Headers
+from starlette.requests import HTTPConnection
 
-from changecal.api.deps import PRINCIPAL_STATE, authenticate, bearer_token
+from changecal.api.deps import PRINCIPAL_STATE, authenticate, bearer
 from changecal.api.errors import error_response
 from changecal.config import Settings, host_name
 from changecal.errors import BadRequest, ChangeCalError, Forbidden, PayloadTooLarge
@@ -166,9 +167,9 @@ class RequestGuard:
             return
         if write and scope["path"].startswith(API_PREFIX):
             try:
+                credentials = await bearer(HTTPConnection(scope))  # as the routes read it
                 principal = await run_in_threadpool(
-                    authenticate, scope["app"].state.service, self.settings,
-                    bearer_token(headers.get("authorization")), headers)
+                    authenticate, scope["app"].state.service, self.settings, credentials, headers)
             except ChangeCalError as exc:
                 await _refuse(exc, scope, receive, send)
                 return
