@@ -202,7 +202,7 @@ class SensorOps:
                           f"pose_sigma.{channel}", field="x_uncertainty")
         fn = self.svc._fitted(session, mapping)
         slope = float(fn.slope_at(0.0)) / coeff[channel]
-        return (abs(slope) * body.x_uncertainty) ** 2 / 3.0
+        return mo.pose_variance(slope, body.x_uncertainty)
 
     def _cell_exists(self, session: Session, cell: str) -> None:
         if not repo.list_sensors(session, cell=cell) and not repo.mappings_in_cell(session,
@@ -487,8 +487,9 @@ class SensorOps:
                     # this first reading itself
                     if pose is not None:
                         ref = pose[1]
-                        var0 = (read_sigma ** 2 / max(1, ref.readings_used) + cfg.process_var
-                                * max(0.0, t - ref.recorded_at.timestamp()))
+                        var0 = float(mo.predict(
+                            0.0, read_sigma ** 2 / max(1, ref.readings_used),
+                            t - ref.recorded_at.timestamp(), cfg.process_var, cfg.max_var)[1])
                     else:
                         var0 = mo.observation(body.readings[ch], value, read_sigma, pose_var)[1]
                     sensor = m.Sensor(cell=cell, channel=ch,
@@ -519,9 +520,7 @@ class SensorOps:
                 sensor.offset = applied
                 sensor.updated_at = sensor.last_reading_at = now
                 if measured is not None:
-                    old = sensor.noise_sigma
-                    sensor.noise_sigma = (measured if not old else
-                                          math.sqrt(0.8 * old ** 2 + 0.2 * measured ** 2))
+                    sensor.noise_sigma = mr.blended_sigma(sensor.noise_sigma, measured)
                 row = self._update_row(sensor, kind="reading", at=now, actor=actor,
                                        before=before, capped=held, note=body.note, res=res,
                                        reading=value, used=combined.counts[ch],

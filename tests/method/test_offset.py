@@ -17,6 +17,7 @@ from changecal.method.offset import (
     OffsetTracker,
     capped,
     observation,
+    pose_variance,
     predict,
     steady_state,
     track,
@@ -259,3 +260,9 @@ def test_a_warm_up_like_exponential_is_followed() -> None:
     cfg = OffsetConfig(process_var=0.02, per="second", initial_var=1.0)
     out = track(truth + rng.normal(0, 0.5, t.size), 0.25, cfg, times=t)
     assert np.abs(out["offset"][10:] - truth[10:]).max() < 1.0
+
+
+def test_pose_variance_is_a_uniform_pose_through_the_slope() -> None:
+    # ±10 task units at a slope of -2 signal units per task unit: (2 · 10)² / 3
+    assert pose_variance(-2.0, 10.0) == pytest.approx(400.0 / 3.0)
+    assert pose_variance(5.0, 0.0) == 0.0

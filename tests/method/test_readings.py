@@ -167,3 +167,8 @@ def test_the_noise_pool_publishes_only_a_new_or_moved_sigma():
     assert mr.fit_sigma(2.0, req) == pytest.approx(1.0)
     assert mr.fit_sigma(None, req) is None
     assert mr.reading_sigma(None, None, 6.0) == (2.0, "noise_band")
+
+
+def test_blended_sigma_averages_the_variances() -> None:
+    assert mr.blended_sigma(None, 2.0) == 2.0 and mr.blended_sigma(0.0, 2.0) == 2.0
+    assert mr.blended_sigma(1.0, 2.0) == pytest.approx(math.sqrt(0.8 + 0.2 * 4.0))

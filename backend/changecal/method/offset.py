@@ -28,7 +28,8 @@ Everything is pure: the array functions (:func:`predict`, :func:`observation`,
 :func:`update`, :func:`track`) broadcast over numpy arrays; :class:`OffsetTracker` is a small
 frozen state with ``to_dict``/``from_dict`` (like :class:`changecal.method.drift.Monitor`) that
 the service stores per sensor. :func:`capped` bounds how far an *applied* offset may follow
-the tracked one in one update.
+the tracked one in one update; :func:`pose_variance` is the pose term ``σ_pose²`` of a part
+within ``± x_uncertainty`` of its pose.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ __all__ = [
     "Update",
     "capped",
     "observation",
+    "pose_variance",
     "predict",
     "steady_state",
     "track",
@@ -144,6 +146,12 @@ def observation(values: float | Sequence[float] | np.ndarray, baseline: float,
     return float(y), max(r, 1e-12)
 
 
+def pose_variance(slope: float, x_uncertainty: float) -> float:
+    """The variance a pose anywhere within ``± x_uncertainty`` (uniformly, in task units) adds
+    to a reading whose signal moves by ``slope`` per task unit there: ``(slope · u)² / 3``."""
+    return (abs(slope) * x_uncertainty) ** 2 / 3.0
+
+
 @dataclass(frozen=True)
 class Update:
     """One gated Kalman update, element-wise (arrays of one shape).
@@ -186,8 +194,7 @@ def update(offset: np.ndarray | float, variance: np.ndarray | float, y: np.ndarr
                   outlier=outlier)
 
 
-def steady_state(process_var: float, r: float, *, iterations: int = 10_000
-                 ) -> tuple[float, float]:
+def steady_state(process_var: float, r: float) -> tuple[float, float]:
     """The filter's steady state with one reading of variance ``r`` per unit of
     ``process_var``: (prior variance ``P⁻``, gain ``K``). The ramp ``a`` per update is then
     followed with the lag ``a (1 − K) / K`` (inside the gate)."""
@@ -219,10 +226,6 @@ class StepResult:
     outlier: bool
     step: bool
     rejected: bool
-
-    @property
-    def moved(self) -> float:
-        return self.offset - self.prior
 
 
 @dataclass(frozen=True)
@@ -299,9 +302,7 @@ class OffsetTracker:
             run_sign, run_g, run_y, run_r = 0, 0.0, (), ()
         elif run_g >= config.step_threshold - 1e-9:
             # a step: the readings of the run agree with each other, not with the old offset
-            prec = np.asarray([1.0 / v for v in run_r])
-            offset = float(np.dot(prec, run_y) / prec.sum())
-            variance = float(1.0 / prec.sum())
+            offset, variance = _run_mean(run_y, run_r)
             weight, step = 1.0, True
             run_sign, run_g, run_y, run_r = 0, 0.0, (), ()
         rejected = outlier and not step and (config.mode == "reject")
@@ -345,15 +346,20 @@ class OffsetTracker:
                    last_z=None if z is None else float(z))
 
 
+def _run_mean(run_y: tuple[float, ...], run_r: tuple[float, ...]) -> tuple[float, float]:
+    """The precision-weighted mean of the run's observations and its variance."""
+    prec = np.asarray([1.0 / v for v in run_r])
+    return float(np.dot(prec, run_y) / prec.sum()), float(1.0 / prec.sum())
+
+
 def _agrees(run_y: tuple[float, ...], run_r: tuple[float, ...], y: float, r: float,
             gate: float) -> bool:
     """Whether ``y`` (variance ``r``) is within ``gate`` σ of the precision-weighted mean of
     the run so far (True for an empty run)."""
     if not run_y:
         return True
-    prec = np.asarray([1.0 / v for v in run_r])
-    mean = float(np.dot(prec, run_y) / prec.sum())
-    return abs(y - mean) <= gate * math.sqrt(r + 1.0 / prec.sum())
+    mean, var = _run_mean(run_y, run_r)
+    return abs(y - mean) <= gate * math.sqrt(r + var)
 
 
 def track(ys: np.ndarray | Sequence[float], rs: np.ndarray | Sequence[float] | float,

@@ -19,7 +19,8 @@ Pure numerics (standard library and numpy). A request may carry one number or a 
 - :func:`pooled_noise`, :func:`published_noise`, :func:`reading_sigma` and :func:`fit_sigma`
   are a mapping's learned noise: the variance pooled over the readings it saw, the σ it
   publishes from that pool, the σ of one reading (measured, else the noise band / 3) and the σ
-  of one combined value as the fit sees it.
+  of one combined value as the fit sees it; :func:`blended_sigma` is a tracked sensor's σ of
+  one reading, averaged over the reference readings posted for it.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ __all__ = [
     "Advice",
     "CombinedReadings",
     "advise",
+    "blended_sigma",
     "combine",
     "combine_readings",
     "derived_tolerance",
@@ -221,6 +223,14 @@ def floored_sigma(sigma: float, band: float) -> float:
     """``sigma``, but never below the noise band / ``NOISE_FLOOR_BANDS`` (quantised readings
     can show no spread at all)."""
     return max(sigma, band / NOISE_FLOOR_BANDS)
+
+
+def blended_sigma(old: float | None, measured: float) -> float:
+    """A sensor's σ of one reading after one more measurement: the variances averaged
+    exponentially (the new one weighs 0.2); the first measurement is taken as it is."""
+    if not old:
+        return measured
+    return math.sqrt(0.8 * old ** 2 + 0.2 * measured ** 2)
 
 
 def reading_sigma(sigma: float | None, source: str | None, band: float) -> tuple[float, str]:
