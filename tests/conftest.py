@@ -1,5 +1,6 @@
 """Shared fixtures: a migrated database per backend (SQLite always, PostgreSQL when
-TEST_POSTGRES_URL is set), an in-process client, and a live uvicorn server on a random port."""
+TEST_POSTGRES_URL is set), an in-process client, a live uvicorn server on a random port, and
+tokens made before a service starts."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import pytest
 import uvicorn
 from fastapi.testclient import TestClient
@@ -17,10 +19,13 @@ from sqlalchemy import create_engine, text
 
 from changecal.config import Settings
 from changecal.db import Database
+from changecal.events import Notifier
 from changecal.localserver import free_port, wait_healthy
 from changecal.main import create_app
 from changecal.migrate import upgrade
 from changecal.models import Base
+from changecal.schemas import Role, TokenCreate
+from changecal.service import CalibrationService
 
 # No time limit per example: these machines are shared and noisy, and speed is measured by
 # ``make bench`` (ratios in one run), not asserted by tests.
@@ -37,15 +42,21 @@ def _postgres_schema_url(base: str, schema: str) -> str:
     return f"{base}{sep}options=-csearch_path%3D{schema}"
 
 
+def migrated_sqlite(tmp_path_factory: pytest.TempPathFactory, name: str = "db") -> str:
+    """A freshly migrated SQLite database in a temporary folder of its own (``name``). Suites
+    about what reaches the routes or the browser app use it alone (the database tests cover
+    PostgreSQL)."""
+    url = f"sqlite:///{tmp_path_factory.mktemp(name) / 'changecal.sqlite3'}"
+    upgrade(url)
+    return url
+
+
 @pytest.fixture(scope="session", params=BACKENDS)
 def database_url(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
                  ) -> Iterator[str]:
     """A freshly migrated database for the whole session, one per backend."""
     if request.param == "sqlite":
-        path = tmp_path_factory.mktemp("db") / "changecal.sqlite3"
-        url = f"sqlite:///{path}"
-        upgrade(url)
-        yield url
+        yield migrated_sqlite(tmp_path_factory)
         return
     if not POSTGRES_URL:
         pytest.skip("TEST_POSTGRES_URL is not set")
@@ -117,6 +128,25 @@ class LiveServer:
 def live_server(settings: Settings) -> Iterator[LiveServer]:
     with LiveServer(settings) as server:
         yield server
+
+
+def make_tokens(settings: Settings, roles: tuple[str, ...] = ("viewer", "operator", "admin")
+                ) -> dict[str, str]:
+    """A token per role (named ``{role}-1``), made before the service starts: one that requires
+    tokens refuses to start without one."""
+    db = Database.connect(settings.database_url)
+    try:
+        svc = CalibrationService(db, settings, Notifier())
+        return {r: svc.create_token(TokenCreate(name=f"{r}-1", role=Role(r)), actor="test").token
+                for r in roles}
+    finally:
+        db.dispose()
+
+
+def ok(r: httpx.Response) -> dict:
+    """The JSON of a 200 or 201 (a TestClient's response is an httpx one too)."""
+    assert r.status_code in (200, 201), r.text
+    return r.json()
 
 
 TABLE2_DISTANCE = dict(

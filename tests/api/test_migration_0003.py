@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 from changecal.config import Settings
 from changecal.main import create_app
 from changecal.migrate import alembic_config
-from tests.conftest import POSTGRES_URL, _postgres_schema_url
+from tests.conftest import POSTGRES_URL, TEST_CLIENT_HOST, _postgres_schema_url
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
@@ -82,7 +82,7 @@ def test_an_old_database_upgrades_with_derived_tolerances(old_database, tmp_path
     command.upgrade(alembic_config(old_database), "head")
 
     settings = Settings(database_url=old_database, migrate_on_start=False, data_dir=tmp_path,
-                        frontend_dir=tmp_path / "no-frontend", allowed_hosts=["testserver"])
+                        frontend_dir=tmp_path / "no-frontend", allowed_hosts=[TEST_CLIENT_HOST])
     with TestClient(create_app(settings), raise_server_exceptions=False) as client:
         out = {m["name"]: m for m in client.get("/api/v1/mappings").json()}
         assert {n: (m["tolerance"], m["tolerance_source"]) for n, m in out.items()} == {

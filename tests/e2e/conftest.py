@@ -18,8 +18,7 @@ import httpx
 import pytest
 
 from changecal.config import Settings
-from changecal.migrate import upgrade
-from tests.conftest import LiveServer
+from tests.conftest import LiveServer, make_tokens, migrated_sqlite, ok
 
 ROOT = Path(__file__).resolve().parents[2]
 DIST = ROOT / "frontend" / "dist"
@@ -43,9 +42,7 @@ def find_chromium() -> str | None:
 @pytest.fixture(scope="session")
 def database_url(tmp_path_factory: pytest.TempPathFactory) -> str:
     """SQLite only: the browser tests are about the app, the database tests cover PostgreSQL."""
-    url = f"sqlite:///{tmp_path_factory.mktemp('e2e-db') / 'changecal.sqlite3'}"
-    upgrade(url)
-    return url
+    return migrated_sqlite(tmp_path_factory, "e2e-db")
 
 
 @pytest.fixture
@@ -66,17 +63,8 @@ def app_server(app_settings: Settings) -> Iterator[LiveServer]:
 def secured(app_settings: Settings) -> Iterator[tuple[LiveServer, dict[str, str]]]:
     """A service that requires tokens (so a viewer and an operator differ), with a viewer and
     an operator token made before it starts."""
-    from changecal.db import Database
-    from changecal.events import Notifier
-    from changecal.schemas import Role, TokenCreate
-    from changecal.service import CalibrationService
-
     s = app_settings.model_copy(update={"auth": "required"})
-    db = Database.connect(s.database_url)
-    svc = CalibrationService(db, s, Notifier())
-    tokens = {r: svc.create_token(TokenCreate(name=f"{r}-1", role=Role(r)), actor="test").token
-              for r in ("viewer", "operator")}
-    db.dispose()
+    tokens = make_tokens(s, ("viewer", "operator"))
     with LiveServer(s) as server:
         yield server, tokens
 
@@ -135,11 +123,6 @@ def api(app_server: LiveServer) -> Iterator[httpx.Client]:
     """The robot controller's side: plain HTTP against the same live service."""
     with httpx.Client(base_url=f"{app_server.url}/api/v1", timeout=10) as client:
         yield client
-
-
-def ok(r: httpx.Response) -> dict:
-    assert r.status_code in (200, 201), r.text
-    return r.json()
 
 
 @pytest.fixture

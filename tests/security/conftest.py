@@ -14,14 +14,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from changecal.config import Settings
-from changecal.db import Database
-from changecal.events import Notifier
 from changecal.main import create_app
-from changecal.migrate import upgrade
-from changecal.schemas import Role, TokenCreate
-from changecal.service import CalibrationService
 from tests.api.conftest import S_REF, distance_signal
-from tests.conftest import TABLE2_DISTANCE, LiveServer
+from tests.conftest import TABLE2_DISTANCE, LiveServer, make_tokens, migrated_sqlite, ok
 
 API = "/api/v1"
 # the service's own address as the in-process client names it (a loopback name: allowed)
@@ -30,9 +25,7 @@ OWN = "http://127.0.0.1:8000"
 
 @pytest.fixture(scope="session")
 def database_url(tmp_path_factory: pytest.TempPathFactory) -> str:
-    url = f"sqlite:///{tmp_path_factory.mktemp('security-db') / 'changecal.sqlite3'}"
-    upgrade(url)
-    return url
+    return migrated_sqlite(tmp_path_factory, "security-db")
 
 
 @pytest.fixture
@@ -51,11 +44,6 @@ def open_client(default_settings: Settings) -> Iterator[TestClient]:
     assert not default_settings.tokens_required
     with client_for(default_settings) as c:
         yield c
-
-
-def ok(r) -> dict:
-    assert r.status_code in (200, 201), r.text
-    return r.json()
 
 
 @dataclass
@@ -100,19 +88,6 @@ UNCONFIRMED = ("awaiting_confirmation", "awaiting_guidance")
 @pytest.fixture
 def waiting(open_client: TestClient) -> Waiting:
     return make_waiting(open_client)
-
-
-def make_tokens(settings: Settings, roles: tuple[str, ...] = ("viewer", "operator", "admin")
-                ) -> dict[str, str]:
-    """Tokens made before the service starts (a required-token service refuses to start
-    without one)."""
-    db = Database.connect(settings.database_url)
-    try:
-        svc = CalibrationService(db, settings, Notifier())
-        return {r: svc.create_token(TokenCreate(name=f"{r}-1", role=Role(r)), actor="test").token
-                for r in roles}
-    finally:
-        db.dispose()
 
 
 @pytest.fixture

@@ -16,8 +16,8 @@ import httpx
 import pytest
 
 from changecal.config import Settings
-from tests.conftest import LiveServer
-from tests.security.conftest import API, client_for, ok
+from tests.conftest import LiveServer, ok
+from tests.security.conftest import API, client_for
 
 MIB = 1024 * 1024
 CAP = 1024
