@@ -50,12 +50,6 @@ def rotation_readings(remaining: float) -> dict[str, float]:
 GRIP_TOLERANCE = 3.0  # mm: the vacuum gripper still grasps the rod
 
 
-@pytest.fixture
-def cc(live_server):
-    with ChangeCal(live_server.url, timeout=5.0, retries=2, backoff=0.01) as client:
-        yield client
-
-
 def setup_cell(cc: ChangeCal) -> tuple[Mapping, Mapping]:
     dist = cc.create_mapping(**TABLE2_DISTANCE)
     rot = cc.create_mapping(**TABLE2_ROTATION)

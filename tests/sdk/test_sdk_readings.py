@@ -6,16 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from changecal.sdk import ChangeCal, ValidationError
+from changecal.sdk import ValidationError
 from tests.conftest import TABLE2_DISTANCE, TABLE2_ROTATION
 
 S_REF = 400.0
-
-
-@pytest.fixture
-def cc(live_server):
-    with ChangeCal(live_server.url, timeout=5.0, retries=2, backoff=0.01) as client:
-        yield client
 
 
 def test_tolerance_and_noise_on_the_mapping(cc):

@@ -5,16 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from changecal.sdk import ChangeCal, NotFoundError, ValidationError
+from changecal.sdk import NotFoundError, ValidationError
 from tests.conftest import TABLE2_DISTANCE, TABLE2_ROTATION
 
 S_REF = 400.0
-
-
-@pytest.fixture
-def cc(live_server):
-    with ChangeCal(live_server.url, timeout=5.0, retries=2, backoff=0.01) as client:
-        yield client
 
 
 def test_reference_readings_reach_every_mapping_of_the_cell(cc):
