@@ -1202,18 +1202,20 @@ class ChangeCal:
         data = self._on_mapping(mapping, lambda mid: self._request("GET", f"/mappings/{mid}/drift"))
         return [DriftEpisode.from_json(d) for d in data]
 
-    def dismiss_drift(self, episode: DriftEpisode | int, reason: str = "") -> DriftEpisode:
-        """Close an open drift episode (an operator's token); the monitor starts afresh."""
+    def _drift_action(self, episode: DriftEpisode | int, action: str, reason: str
+                      ) -> DriftEpisode:
         eid = episode.id if isinstance(episode, DriftEpisode) else int(episode)
         return DriftEpisode.from_json(
-            self._request("POST", f"/drift/{eid}/dismiss", json={"reason": reason}))
+            self._request("POST", f"/drift/{eid}/{action}", json={"reason": reason}))
+
+    def dismiss_drift(self, episode: DriftEpisode | int, reason: str = "") -> DriftEpisode:
+        """Close an open drift episode (an operator's token); the monitor starts afresh."""
+        return self._drift_action(episode, "dismiss", reason)
 
     def apply_drift(self, episode: DriftEpisode | int, reason: str = "") -> DriftEpisode:
         """Apply what an open drift episode proposes (an operator's token): a re-reference, or
         a sensor's tracked offset for the whole cell."""
-        eid = episode.id if isinstance(episode, DriftEpisode) else int(episode)
-        return DriftEpisode.from_json(
-            self._request("POST", f"/drift/{eid}/apply", json={"reason": reason}))
+        return self._drift_action(episode, "apply", reason)
 
     # ------------------------------------------------------------------ sensors of a cell
 
