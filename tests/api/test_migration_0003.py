@@ -3,57 +3,20 @@ estimates their uncertainty, other tuples stay exact; the service then reads the
 
 from __future__ import annotations
 
-import uuid
-from datetime import UTC, datetime
-
 import pytest
 import sqlalchemy as sa
 from alembic import command
-from fastapi.testclient import TestClient
 
-from changecal.config import Settings
-from changecal.main import create_app
 from changecal.migrate import alembic_config
-from tests.conftest import POSTGRES_URL, TEST_CLIENT_HOST, _postgres_schema_url
+from tests.conftest import BACKENDS
+from tests.migrated import migrated_database, row_values, service_on
 
 
-@pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
+@pytest.fixture(params=BACKENDS)
 def old_database(request, tmp_path):
     """A database migrated to 0002 only (the schema before tolerances)."""
-    if request.param == "sqlite":
-        url = f"sqlite:///{tmp_path / 'old.sqlite3'}"
-        command.upgrade(alembic_config(url), "0002")
+    with migrated_database(request.param, tmp_path, "0002") as url:
         yield url
-        return
-    if not POSTGRES_URL:
-        pytest.skip("TEST_POSTGRES_URL is not set")
-    schema = f"cc_mig_{uuid.uuid4().hex[:10]}"
-    admin = sa.create_engine(POSTGRES_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(sa.text(f'CREATE SCHEMA "{schema}"'))
-    url = _postgres_schema_url(POSTGRES_URL, schema)
-    try:
-        command.upgrade(alembic_config(url), "0002")
-        yield url
-    finally:
-        with admin.connect() as conn:
-            conn.execute(sa.text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
-
-
-def _row(table: sa.Table, **values):
-    """Values for every NOT NULL column without a server default (the rest as given)."""
-    now = datetime.now(UTC).replace(tzinfo=None)
-    for col in table.columns:
-        if col.name in values or col.nullable or col.server_default is not None or col.primary_key:
-            continue
-        try:
-            kind = col.type.python_type
-        except NotImplementedError:
-            kind = dict
-        values[col.name] = {str: "x", int: 1, float: 1.0, bool: False, datetime: now,
-                            dict: {}}.get(kind, "x")
-    return values
 
 
 def test_an_old_database_upgrades_with_derived_tolerances(old_database, tmp_path):
@@ -67,23 +30,21 @@ def test_an_old_database_upgrades_with_derived_tolerances(old_database, tmp_path
             ("Rotation", 10.0, -10.0, 10.0, 1.0),    # 20, capped at 10 % of the span: 2°
             ("Fine", 0.01, -100.0, 100.0, 1.0),      # 0.02, raised to 1 % of the span: 2
         ], start=1):
-            conn.execute(mappings.insert().values(**_row(
+            conn.execute(mappings.insert().values(**row_values(
                 mappings, id=i, name=name, noise_band=band, range_lo=lo, range_hi=hi,
                 initial_slope=slope, signal="sensor1", coordinate="translation_x", unit="mm",
                 estimator="pchip", motion_alters_signal=False, check_by="sensor",
                 task_frame="world", description="", revision=1, max_loop_steps=20,
                 confirm_positions=False)))
-        conn.execute(tuples.insert().values(**_row(tuples, id=1, mapping_id=1, x=12.0, s=-12.0,
-                                                   source="confirmed_estimate", active=True,
-                                                   note="", actor="local")))
-        conn.execute(tuples.insert().values(**_row(tuples, id=2, mapping_id=1, x=30.0, s=-29.0,
-                                                   source="search", active=True, note="",
-                                                   actor="local")))
+        conn.execute(tuples.insert().values(**row_values(
+            tuples, id=1, mapping_id=1, x=12.0, s=-12.0, source="confirmed_estimate",
+            active=True, note="", actor="local")))
+        conn.execute(tuples.insert().values(**row_values(
+            tuples, id=2, mapping_id=1, x=30.0, s=-29.0, source="search", active=True, note="",
+            actor="local")))
     command.upgrade(alembic_config(old_database), "head")
 
-    settings = Settings(database_url=old_database, migrate_on_start=False, data_dir=tmp_path,
-                        frontend_dir=tmp_path / "no-frontend", allowed_hosts=[TEST_CLIENT_HOST])
-    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+    with service_on(old_database, tmp_path) as client:
         out = {m["name"]: m for m in client.get("/api/v1/mappings").json()}
         assert {n: (m["tolerance"], m["tolerance_source"]) for n, m in out.items()} == {
             "Distance": (10.0, "derived"), "Rotation": (2.0, "derived"), "Fine": (2.0, "derived")}
