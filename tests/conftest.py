@@ -1,10 +1,11 @@
 """Shared fixtures: a migrated database per backend (SQLite always, PostgreSQL when
-TEST_POSTGRES_URL is set), an in-process client, a live uvicorn server on a random port, and
-tokens made before a service starts."""
+TEST_POSTGRES_URL is set), an in-process client, a live uvicorn server on a random port,
+tokens made before a service starts, and the session's chromium (Playwright)."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import threading
 import uuid
 from collections.abc import Iterator
@@ -35,6 +36,11 @@ settings.load_profile("changecal")
 POSTGRES_URL = os.environ.get("TEST_POSTGRES_URL", "")
 TEST_CLIENT_HOST = "testserver"
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run",
+    "--autoplay-policy=no-user-gesture-required",
+]
 
 
 def _postgres_schema_url(base: str, schema: str) -> str:
@@ -157,3 +163,27 @@ TABLE2_ROTATION = dict(
     name="Rotation", task_frame="conveyor", coordinate="rotation_z", signal="sensor1 - sensor2",
     noise_band=10.0, motion_alters_signal=True, range_lo=-10.0, range_hi=10.0,
 )
+
+
+def find_chromium() -> str | None:
+    """Debian's chromium ($CHROMIUM first): the browser tests never download one."""
+    for candidate in (os.environ.get("CHROMIUM"), "/usr/bin/chromium", "chromium"):
+        if candidate and (path := shutil.which(candidate)):
+            return path
+    return None
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """One chromium per test process, driven by Playwright's sync API (which allows one
+    instance per thread): the browser app's tests (tests/e2e) and the attacker's page
+    (tests/security) share it. Skips when chromium or the playwright package is missing."""
+    chromium = find_chromium()
+    if chromium is None:
+        pytest.skip("no chromium (apt-get install chromium, or set $CHROMIUM)")
+    sync_api = pytest.importorskip(
+        "playwright.sync_api", reason="pip install playwright (the package only; it drives chromium)")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+        yield b
+        b.close()

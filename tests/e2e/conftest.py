@@ -1,5 +1,6 @@
 """End-to-end fixtures: the built browser app (frontend/dist) served by a live service on a fresh
-SQLite database, driven by Debian's chromium through Playwright (never a downloaded browser).
+SQLite database, driven by Debian's chromium through Playwright (never a downloaded browser;
+the session's ``browser`` fixture is in tests/conftest.py).
 
 Skips, with the reason, when frontend/dist is not built (`make` builds it before the tests) or
 when chromium or the playwright package is missing. Screenshots go to
@@ -8,9 +9,7 @@ test-artifacts/screenshots/ as the tests run.
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -23,20 +22,8 @@ from tests.conftest import LiveServer, make_tokens, migrated_sqlite, ok
 ROOT = Path(__file__).resolve().parents[2]
 DIST = ROOT / "frontend" / "dist"
 SCREENSHOTS = ROOT / "test-artifacts" / "screenshots"
-CHROMIUM_ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--no-first-run",
-    "--autoplay-policy=no-user-gesture-required",
-]
 DESKTOP = {"width": 1280, "height": 800}
 TABLET = {"width": 820, "height": 1180}
-
-
-def find_chromium() -> str | None:
-    for candidate in (os.environ.get("CHROMIUM"), "/usr/bin/chromium", "chromium"):
-        if candidate and (path := shutil.which(candidate)):
-            return path
-    return None
 
 
 @pytest.fixture(scope="session")
@@ -67,19 +54,6 @@ def secured(app_settings: Settings) -> Iterator[tuple[LiveServer, dict[str, str]
     tokens = make_tokens(s, ("viewer", "operator"))
     with LiveServer(s) as server:
         yield server, tokens
-
-
-@pytest.fixture(scope="session")
-def browser():
-    chromium = find_chromium()
-    if chromium is None:
-        pytest.skip("no chromium (apt-get install chromium, or set $CHROMIUM)")
-    sync_api = pytest.importorskip(
-        "playwright.sync_api", reason="pip install playwright (the package only; it drives chromium)")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 class Browser:

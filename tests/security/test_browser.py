@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -70,42 +69,24 @@ def recorded_server(default_settings) -> Iterator[tuple[LiveServer, Recorder]]:
         yield server, recorder
 
 
-def visit(chromium: str, url: str) -> list[tuple[str, int]]:
-    """Open ``url`` in chromium; (attempt id, status) of every confirm request it made.
-
-    Runs in a thread of its own: Playwright's sync API allows one instance per thread, and the
-    browser tests' session-wide one may be running in this process's main thread (xdist)."""
-    from playwright.sync_api import sync_playwright
-
-    from tests.e2e.conftest import CHROMIUM_ARGS
-
-    def drive() -> list[tuple[str, int]]:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-            try:
-                page = browser.new_page()
-                page.set_default_timeout(15_000)
-                responses = []
-                page.on("response", lambda r: responses.append(r) if "/confirm" in r.url else None)
-                page.goto(url)
-                page.wait_for_function("window.fetched && window.submitted")
-                page.wait_for_timeout(200)
-                return sorted((r.url.rsplit("/", 2)[-2], r.status) for r in responses)
-            finally:
-                browser.close()
-
-    with ThreadPoolExecutor(1) as pool:
-        return pool.submit(drive).result(timeout=120)
+def visit(browser, url: str) -> list[tuple[str, int]]:
+    """Open ``url`` in a fresh context of the session's chromium; (attempt id, status) of every
+    confirm request it made."""
+    context = browser.new_context()
+    try:
+        page = context.new_page()
+        page.set_default_timeout(15_000)
+        responses = []
+        page.on("response", lambda r: responses.append(r) if "/confirm" in r.url else None)
+        page.goto(url)
+        page.wait_for_function("window.fetched && window.submitted")
+        page.wait_for_timeout(200)
+        return sorted((r.url.rsplit("/", 2)[-2], r.status) for r in responses)
+    finally:
+        context.close()
 
 
-def test_a_page_from_another_origin_confirms_nothing(recorded_server, attacker_site):
-    from tests.e2e.conftest import find_chromium
-
-    chromium = find_chromium()
-    if chromium is None:
-        pytest.skip("no chromium (apt-get install chromium, or set $CHROMIUM)")
-    pytest.importorskip("playwright.sync_api",
-                        reason="pip install playwright (the package only; it drives chromium)")
+def test_a_page_from_another_origin_confirms_nothing(browser, recorded_server, attacker_site):
     open_server, recorder = recorded_server
     site, root = attacker_site
     with httpx.Client(base_url=open_server.url, timeout=10) as api:
@@ -113,7 +94,7 @@ def test_a_page_from_another_origin_confirms_nothing(recorded_server, attacker_s
         service = open_server.url + API
         (root / "index.html").write_text(PAGE.format(service=service, form_id=waiting.guidance,
                                                      fetch_id=waiting.confirmation))
-        answers = visit(chromium, site + "/index.html")
+        answers = visit(browser, site + "/index.html")
         # both requests reached the service, from the other origin, and were refused
         assert answers == sorted((str(i), 403) for i in waiting.ids), answers
         assert [(h["origin"], h["sec-fetch-site"]) for h in recorder.seen] == [
