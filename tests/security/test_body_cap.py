@@ -6,20 +6,19 @@ a byte of its body is read."""
 
 from __future__ import annotations
 
+import http.client
 import json
 import random
 import socket
-import time
 from collections.abc import Iterator
 
 import httpx
 import pytest
 
-from changecal.config import Settings
+from changecal.config import MIB, Settings
 from tests.conftest import LiveServer, ok
 from tests.security.conftest import API, client_for
 
-MIB = 1024 * 1024
 CAP = 1024
 BIG = 66 * 1000 * 1000  # the issue's bodies
 
@@ -122,26 +121,14 @@ def _head(method: str, path: str, headers: dict[str, str]) -> bytes:
 def _answer(sock: socket.socket, timeout: float = 5.0) -> tuple[int, dict]:
     """The status and JSON body of the response on ``sock``; fails when none comes in time."""
     sock.settimeout(timeout)
-    data = b""
-    deadline = time.monotonic() + timeout
-    while b"\r\n\r\n" not in data or len(data.partition(b"\r\n\r\n")[2]) < _length(data):
-        assert time.monotonic() < deadline, f"no answer within {timeout} s: {data[:200]!r}"
-        try:
-            chunk = sock.recv(65536)
-        except TimeoutError:
-            pytest.fail(f"no answer within {timeout} s (the server waits for the body)")
-        assert chunk, f"the server closed the connection: {data[:200]!r}"
-        data += chunk
-    head, _, body = data.partition(b"\r\n\r\n")
-    return int(head.split()[1]), json.loads(body[:_length(data)])
-
-
-def _length(data: bytes) -> int:
-    for line in data.partition(b"\r\n\r\n")[0].split(b"\r\n")[1:]:
-        name, _, value = line.partition(b":")
-        if name.strip().lower() == b"content-length":
-            return int(value)
-    return 1 << 62
+    response = http.client.HTTPResponse(sock)
+    try:
+        response.begin()
+        return response.status, json.loads(response.read())
+    except TimeoutError:
+        pytest.fail(f"no answer within {timeout} s (the server waits for the body)")
+    finally:
+        response.close()
 
 
 def _raw(port: int) -> socket.socket:
