@@ -42,6 +42,11 @@ CHROMIUM_FLAGS = [
 ]
 
 
+# How long a page of the view may take to show its GUI: generous, because software WebGL on a
+# machine busy with other test workers is slow; a view that never shows it still fails.
+SLOW_MS = 120_000
+
+
 def find_chromium() -> str | None:
     """``$CHROMIUM`` or a chromium on PATH (Debian: /usr/bin/chromium)."""
     for candidate in (os.environ.get("CHROMIUM"), "chromium", "chromium-browser",
@@ -194,16 +199,21 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
                 page = ctx.pages[0] if ctx.pages else ctx.new_page()
                 page.goto(f"http://127.0.0.1:{view.port}/")
                 # The GUI arrived over the websocket (not a blank or "connecting" page) ...
-                page.get_by_text("Grasps without search").wait_for(timeout=30_000)
+                page.get_by_text("Grasps without search").wait_for(timeout=SLOW_MS)
                 # ... and the plots have the service's tuples.
                 page.wait_for_function(
                     "() => /Distance: \\d+ tuples/.test(document.body.innerText)",
-                    timeout=30_000)
-                # A second browser watches the same cell.
+                    timeout=SLOW_MS)
+                # A second browser watches the same cell. The cell waits meanwhile: on a
+                # loaded machine (CI, two test workers, software WebGL) the running cell and
+                # the first page's scene would starve the second page's first render.
+                runner.pause()
                 other = ctx.new_page()
                 other.goto(f"http://127.0.0.1:{view.port}/")
-                other.get_by_text("Aligned in one motion").wait_for(timeout=30_000)
+                other.get_by_text("Aligned in one motion").wait_for(timeout=SLOW_MS)
                 other.close()
+                page.bring_to_front()
+                runner.start()  # continues the cell, as the view's Start button does
                 # The software-WebGL notice of swiftshader covers part of the scene: close it.
                 page.evaluate("""() => {
                     for (const n of document.querySelectorAll('.mantine-Notification-root'))
