@@ -138,6 +138,7 @@ class ControllerConfig:
     distance_tolerance: float | None = None
     rotation_tolerance: float = 2.0
     track_offsets: Literal["never", "known_pose", "every_cycle"] = "never"
+    operator: Literal["none", "applies_sensor_offsets"] = "none"
 
 
 #: The paper's program and Table 2: linear interpolation, one reading, first probe reported,
@@ -154,7 +155,8 @@ PAPER_CONTROLLER = ControllerConfig()
 DEFAULT_CONTROLLER = ControllerConfig(estimator="auto", readings=9, aggregate="trimmed",
                                       distance_noise_band=None,
                                       search_report="center", drift_policy="auto",
-                                      track_offsets="known_pose")
+                                      track_offsets="known_pose",
+                                      operator="applies_sensor_offsets")
 
 
 @dataclass
@@ -180,6 +182,7 @@ class ExecutionRecord:
     residual_yaw: float = math.nan
     sensor1_offset: float = math.nan     # the offset applied to sensor 1 after this execution
     sensor1_drift: float = math.nan      # sensor 1's true drift then (counts)
+    operator_decisions: int = 0          # proposals the simulated operator applied before it
     t_start: float = 0.0
     t_end: float = 0.0
     wall_s: float = 0.0
@@ -205,6 +208,7 @@ class ServiceBrain:
         self.client = client
         self.names = names
         self.ids: dict[str, int] = {}
+        self.needs_operator = False   # the last reference moment left a sensor offset waiting
 
     def setup(self, cell: Cell, cfg: ControllerConfig, ref: dict[str, Any],
               distance_noise_band: float, *, rerecord: bool = False) -> None:
@@ -258,7 +262,19 @@ class ServiceBrain:
         sensors = self.client.reference_readings(
             self.names.cell, {"sensor1": readings["sensor1"]}, mapping=self.ids["distance"],
             x_uncertainty=x_uncertainty, note=note)
+        self.needs_operator = any(s.needs_operator for s in sensors)
         return next((s.offset for s in sensors if s.channel == "sensor1"), None)
+
+    def apply_sensor_proposals(self, note: str) -> int:
+        """The operator's part: apply each sensor offset that waits for an operator on the
+        Distance mapping (once for the cell: its Rotation sibling's wait ends with it)."""
+        applied = 0
+        for ep in self.client.drift_episodes(self.ids["distance"]):
+            if ep.open and ep.needs_operator and (ep.proposal or {}).get("source") == "sensor":
+                self.client.apply_drift(ep, reason=note)
+                applied += 1
+        self.needs_operator = False
+        return applied
 
 
 class _OracleAttempt:
@@ -473,6 +489,7 @@ class Controller:
         n = cell.begin_execution(len(self.records) + 1)
         rec = ExecutionRecord(n=n, t_start=cell.t)
         try:
+            self._operator(rec)
             rec.x_true, rec.yaw_true = cell.arrive()
             self._grasp(rec)
             self._align(rec)
@@ -495,6 +512,16 @@ class Controller:
                                aligned_in_one_motion=rec.aligned_in_one_motion,
                                searched=rec.probes > 0, record=rec)
         return rec
+
+    def _operator(self, rec: ExecutionRecord) -> None:
+        """Between executions the simulated operator looks at the cell (``operator``): a
+        sensor offset the service would not apply by itself, beyond its bound, is applied,
+        as a person who sees the step in the app would. Counted in ``operator_decisions``."""
+        if (self.config.operator == "applies_sensor_offsets"
+                and getattr(self.brain, "needs_operator", False)):
+            rec.operator_decisions = self.brain.apply_sensor_proposals(
+                f"simulated operator before execution {rec.n}: the sensor's offset beyond "
+                f"what ChangeCal applies by itself, applied")
 
     def _cancel_open(self, reason: str) -> None:
         """Cancel an attempt left open by a failure, so nobody waits for it (best effort)."""

@@ -317,6 +317,7 @@ def drift_metrics(run: DriftRun, ceiling: float) -> dict[str, Any]:
         "alarms_rotation": alarms["rotation"],
         "false_alarms": false_alarms,
         "escalations": escalations,
+        "operator_decisions": sum(r.operator_decisions for r in recs),
         "detection_delay": first_alarm,
         "grasp_overall": float(g.mean()) if len(g) else math.nan,
         "grasp_last20": float(g[-20:].mean()) if len(g) else math.nan,
@@ -362,6 +363,7 @@ DRIFT_ROWS = (
     ("alarms_rotation", "drift.detected, Rotation", "int"),
     ("false_alarms", "of them false (before the drift / no drift)", "int"),
     ("escalations", "drift.escalated", "int"),
+    ("operator_decisions", "offsets beyond the bound an operator applied", "int"),
     ("detection_delay", "executions from the beginning to the 1st alarm", "int"),
     ("grasp_overall", "grasp rate, overall", "pct"),
     ("grasp_last20", "grasp rate, last 20", "pct"),
@@ -400,7 +402,7 @@ def format_drift_tables(summary: dict[str, Any]) -> str:
                 if key in ("recovery", "detection_delay") and 0 < st["never"] < len(st["values"]):
                     cell += f" ({st['never']} never)"
                 if key in ("alarms_distance", "alarms_rotation", "false_alarms",
-                           "escalations"):
+                           "escalations", "operator_decisions"):
                     cell += f" Σ{sum(v or 0 for v in st['values']):.0f}"
                 row.append(cell)
             rows.append(row)

@@ -134,6 +134,10 @@ class Reference(Base):
     # ({channel: offset}; a channel not named had none): a later estimate subtracts only what
     # changed since, so s_ref stays valid.
     offsets: Mapped[dict[str, Any]] = mapped_column(default=dict, server_default="{}")
+    # None: recorded (or a re-reference accepted) by a person. A number: a re-reference
+    # ChangeCal made by itself, and how far it has moved s_ref by itself in all since the last
+    # reference a person recorded or accepted (method.drift.auto_re_reference bounds it).
+    auto_offset: Mapped[float | None]
     note: Mapped[str] = mapped_column(Text, default="")
     actor: Mapped[str] = mapped_column(String(200))
     recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -336,8 +340,10 @@ class Sensor(Base):
 
     ``baseline``: what the channel reads at its reference pose with offset 0; ``offset``: the
     offset applied to every mapping of the cell that reads it (it follows the tracker's
-    estimate by at most a bounded step per update); ``tracker``: the filter's state
-    (``method.offset.OffsetTracker.to_dict``), whose ``offset`` is the estimate.
+    estimate by at most a bounded step per update, and never further than that bound from
+    ``decided_offset``, the offset a person last set or accepted: 0 until then); ``tracker``:
+    the filter's state (``method.offset.OffsetTracker.to_dict``), whose ``offset`` is the
+    estimate.
     """
 
     __tablename__ = "sensors"
@@ -347,6 +353,7 @@ class Sensor(Base):
     channel: Mapped[str] = mapped_column(String(64))
     baseline: Mapped[float]
     offset: Mapped[float] = mapped_column(default=0.0)
+    decided_offset: Mapped[float] = mapped_column(default=0.0, server_default="0")
     tracker: Mapped[dict[str, Any]] = mapped_column(default=dict)
     # σ of one reading of the channel, measured from reference readings (MAD, pooled)
     noise_sigma: Mapped[float | None]

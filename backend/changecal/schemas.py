@@ -307,6 +307,12 @@ class ReferencePublic(BaseModel):
     offsets: dict[str, float] = Field(default={}, description="The applied offset of each "
                                       "tracked sensor of the cell when it was recorded; later "
                                       "answers subtract only what changed since.")
+    auto_offset: float | None = Field(default=None, description="null: recorded (or a "
+                                      "re-reference accepted) by a person. A number: a "
+                                      "re-reference ChangeCal made by itself, and how far it "
+                                      "has moved s_ref by itself in all since the last "
+                                      "reference a person recorded or accepted (at most "
+                                      "drift_auto_max_bands noise bands).")
     note: str
     actor: str
     recorded_at: datetime
@@ -550,8 +556,9 @@ class SensorUpdatePublic(BaseModel):
     estimate_sigma: float
     applied_before: float
     applied: float = Field(description="The offset applied to the cell's mappings after it.")
-    capped: bool = Field(description="The applied offset followed the estimate by only the "
-                         "most ChangeCal changes in one update.")
+    capped: bool = Field(description="The applied offset followed the estimate only as far "
+                         "as ChangeCal changes it by itself (max_step in one update, and from "
+                         "the decided offset).")
     note: str
     actor: str
 
@@ -565,12 +572,18 @@ class SensorPublic(BaseModel):
     baseline: float = Field(description="The reading at its reference pose at offset 0.")
     offset: float = Field(description="The offset applied to every mapping of the cell that "
                           "reads this channel (sensor units).")
+    decided_offset: float = Field(description="The offset a person last set (a reset) or "
+                                  "accepted (a proposal applied); 0 until then. By itself "
+                                  "ChangeCal keeps the applied offset within ± `max_step` of "
+                                  "it; beyond, an operator decides.")
     estimate: float = Field(description="The tracker's estimate of the offset; the applied "
-                            "offset follows it by at most `max_step` per update.")
+                            "offset follows it by at most `max_step` per update, and at most "
+                            "`max_step` away from `decided_offset`.")
     sigma: float = Field(description="The estimate's standard deviation (sensor units).")
     pending: float = Field(description="estimate − offset: what is not applied (yet).")
-    max_step: float | None = Field(description="The most the applied offset changes in one "
-                                   "update: drift_auto_max_bands × the smallest noise band "
+    max_step: float | None = Field(description="The most the applied offset changes by itself, "
+                                   "in one update and in all from `decided_offset`: "
+                                   "drift_auto_max_bands × the smallest noise band "
                                    "per unit of this channel among the mappings that read it; "
                                    "null while no mapping reads it.")
     noise_sigma: float | None = Field(description="σ of one reading, from the spread of "
@@ -579,8 +592,9 @@ class SensorPublic(BaseModel):
     outliers: int
     steps: int
     mappings: list[int] = Field(description="The cell's mappings that read this channel.")
-    needs_operator: bool = Field(description="A larger change than max_step waits for an "
-                                 "operator on these mappings' drift episodes.")
+    needs_operator: bool = Field(description="The estimate lies beyond what ChangeCal applies "
+                                 "by itself: the rest waits for an operator on these "
+                                 "mappings' drift episodes (apply or dismiss).")
     created_at: datetime
     updated_at: datetime
     last_reading_at: datetime | None

@@ -281,6 +281,8 @@ class DriftEpisode:
     reference_after_id: int | None = None
     resolved_at: datetime | None = None
     resolution: str | None = None
+    needs_operator: bool = False
+    proposal: dict[str, Any] | None = None
 
     @property
     def open(self) -> bool:
@@ -551,6 +553,7 @@ class Sensor:
     estimate: float
     sigma: float
     pending: float = 0.0
+    decided_offset: float = 0.0
     max_step: float | None = None
     noise_sigma: float | None = None
     readings: int = 0

@@ -4,12 +4,16 @@
 A mapping's channels name physical sensors of its cell (``mappings.cell``). Reference readings
 (the part at a known pose) update each sensor's tracker; the *applied* offset follows the
 tracker's estimate by at most ``drift_auto_max_bands`` noise bands per update (the smallest
-band per unit of the channel among the cell's mappings that read it) and is subtracted from the
+band per unit of the channel among the cell's mappings that read it), and never further than
+that from the offset a person last set or accepted (``sensors.decided_offset``; 0 until then),
+and is subtracted from the
 readings of every mapping of the cell that reads the channel, relative to the offset applied
 when that mapping's reference was recorded (``mapping_references.offsets``), so s_ref stays
-valid. An update the cap held back opens a drift episode with a proposal on those mappings
-(the existing proposal machinery: ``POST /drift/{id}/apply`` or ``/dismiss``); every applied
-change is an event of each mapping; an operator can reset a sensor and undo the reset.
+valid. An estimate beyond those bounds opens a drift episode with a proposal on those mappings
+(the existing proposal machinery: ``POST /drift/{id}/apply`` or ``/dismiss``) that waits for
+an operator: further readings that confirm it do not apply it; only an estimate that comes
+back within the bounds ends the wait by itself. Every applied change is an event of each
+mapping; an operator can reset a sensor and undo the reset.
 """
 
 from __future__ import annotations
@@ -318,9 +322,10 @@ class SensorOps:
     def _sensor_proposals(self, session: Session, *, sensor: m.Sensor,
                           readers: list[tuple[m.Mapping, float]], held: bool, wanted: float,
                           cap: float | None, z: float, at: datetime, actor: str) -> None:
-        """An update the cap held back: every mapping of the cell that reads the sensor gets
+        """An update the bounds held back: every mapping of the cell that reads the sensor gets
         (or keeps) a proposal waiting for an operator. One that was not held back ends the
-        waiting: the readings since confirmed what was proposed, and it is applied."""
+        waiting: the estimate came back within what ChangeCal applies by itself, and it is
+        applied."""
         estimate = float(mo.OffsetTracker.from_dict(sensor.tracker).offset)
         gap = estimate - sensor.offset
         for mapping, c in readers:
@@ -331,11 +336,12 @@ class SensorOps:
                 offset_s = c * gap
                 offset_x = md.size_in_task_units(fn, offset_s, lo=mapping.range_lo,
                                                  hi=mapping.range_hi)
-                reason = (f"{sensor.channel} of cell {sensor.cell} moved by {wanted:+.4g} in one "
-                          f"update; {math.copysign(cap or 0.0, wanted):+.4g} was applied, the "
-                          f"most ChangeCal changes in one update "
-                          f"({self.svc.settings.drift_auto_max_bands:g} noise bands); the rest "
-                          f"({gap:+.4g}) follows only as further reference readings confirm it")
+                reason = (f"{sensor.channel} of cell {sensor.cell} is tracked at {estimate:+.4g}; "
+                          f"by itself ChangeCal moves its applied offset at most "
+                          f"{cap or 0.0:.4g} ({self.svc.settings.drift_auto_max_bands:g} noise "
+                          f"bands) in one update and from the offset a person last decided "
+                          f"({sensor.decided_offset:+.4g}); applied {sensor.offset:+.4g}, the "
+                          f"rest ({gap:+.4g}) waits for an operator")
                 proposal = {"offset_s": offset_s, "offset_x": offset_x, "x_shift": None,
                             "since_tuple_id": None, "reason": reason, "source": "sensor",
                             "readings": None, "proposed_at": at.isoformat(),
@@ -360,6 +366,14 @@ class SensorOps:
                                     statistic=ep.statistic, residuals=0, since_tuple_id=None,
                                     policy=ep.policy, action="needs_operator", message=reason,
                                     cell=sensor.cell, channel=sensor.channel)
+                replaced = ep.proposal
+                if replaced is not None and not ours:
+                    self.svc._episode_action(
+                        ep, at, "withdrawn",
+                        f"withdrawn in favour of {sensor.channel}'s tracked offset, which "
+                        f"explains it: the proposed re-reference by "
+                        f"{float(replaced.get('offset_s', 0.0)):+.4g} "
+                        f"({replaced.get('source', 'residuals')})")
                 ep.proposal = proposal
                 self.svc._episode_action(
                     ep, at, "needs_operator",
@@ -376,9 +390,9 @@ class SensorOps:
                 assert ep is not None
                 self._end_wait(session, mapping=mapping, episode=ep, at=at, actor=actor,
                                status="resolved",
-                               message=f"{sensor.channel}'s tracked offset was followed: the "
-                                       f"reference readings since confirmed it (applied "
-                                       f"{sensor.offset:+.4g})")
+                               message=f"{sensor.channel}'s tracked offset came back within "
+                                       f"what ChangeCal applies by itself and was followed "
+                                       f"(applied {sensor.offset:+.4g})")
 
     def _end_wait(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                   at: datetime, actor: str, status: str, message: str) -> None:
@@ -515,7 +529,8 @@ class SensorOps:
                 if cap is None:
                     applied, held = tracker.offset, False
                 else:
-                    applied, held = mo.capped(before, tracker.offset, cap)
+                    applied, held = mo.bounded(before, tracker.offset,
+                                               decided=sensor.decided_offset, limit=cap)
                 sensor.tracker = tracker.to_dict()
                 sensor.offset = applied
                 sensor.updated_at = sensor.last_reading_at = now
@@ -554,12 +569,13 @@ class SensorOps:
         def work(session: Session, now: datetime) -> sc.SensorPublic:
             sensor = self._sensor(session, cell, channel)
             readers = self._readers(session, cell, channel)
-            state = {"offset": sensor.offset, "tracker": dict(sensor.tracker)}
+            state = {"offset": sensor.offset, "tracker": dict(sensor.tracker),
+                     "decided_offset": sensor.decided_offset}
             before = sensor.offset
             cfg = self._config(self._scale(sensor, readers, None), readers)
             sensor.tracker = mo.OffsetTracker.from_dict(sensor.tracker).reset(
                 cfg, offset=body.offset, t=now.timestamp()).to_dict()
-            sensor.offset = float(body.offset)
+            sensor.offset = sensor.decided_offset = float(body.offset)
             sensor.updated_at = now
             row = self._update_row(sensor, kind="reset", at=now, actor=actor, before=before,
                                    note=body.reason or "reset by an operator", state_before=state)
@@ -590,9 +606,10 @@ class SensorOps:
             readers = self._readers(session, cell, channel)
             before = sensor.offset
             state = {"undoes": target.id, "offset": sensor.offset,
-                     "tracker": dict(sensor.tracker)}
+                     "tracker": dict(sensor.tracker), "decided_offset": sensor.decided_offset}
             sensor.offset = float(target.state_before["offset"])
             sensor.tracker = dict(target.state_before["tracker"])
+            sensor.decided_offset = float(target.state_before.get("decided_offset", 0.0))
             sensor.updated_at = now
             row = self._update_row(sensor, kind="undo", at=now, actor=actor, before=before,
                                    note=body.reason or f"undoes the reset of update {target.id}",
@@ -619,7 +636,8 @@ class SensorOps:
                            "no longer tracked")
         readers = self._readers(session, sensor.cell, sensor.channel)
         before = sensor.offset
-        sensor.offset = float(mo.OffsetTracker.from_dict(sensor.tracker).offset)
+        sensor.offset = sensor.decided_offset = float(
+            mo.OffsetTracker.from_dict(sensor.tracker).offset)
         sensor.updated_at = at
         row = self._update_row(sensor, kind="applied", at=at, actor=actor, before=before,
                                note=f"drift episode {episode.id}" + (f": {reason}" if reason
@@ -675,7 +693,8 @@ class SensorOps:
                 waiting = True
         return sc.SensorPublic(
             id=sensor.id, cell=sensor.cell, channel=sensor.channel, baseline=sensor.baseline,
-            offset=sensor.offset, estimate=tracker.offset, sigma=tracker.sigma,
+            offset=sensor.offset, decided_offset=sensor.decided_offset,
+            estimate=tracker.offset, sigma=tracker.sigma,
             pending=tracker.offset - sensor.offset, max_step=self._cap(readers),
             noise_sigma=sensor.noise_sigma, readings=tracker.readings,
             outliers=tracker.outliers, steps=tracker.steps,

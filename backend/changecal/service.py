@@ -609,9 +609,13 @@ class CalibrationService:
         if alarm.kind == "shift" and alarm.since is not None:
             shift = -alarm.offset_x                 # the part now reads as if it stood here
             offset_s = float(fn.forward(shift))     # the signal at the reference moved by f(Δ)
+        current = (repo.get_reference(session, reference_id=mapping.reference_id)
+                   if mapping.reference_id else None)
+        already = (current.auto_offset or 0.0) if current is not None else 0.0
         why = md.auto_re_reference(offset_s, noise_band=mapping.noise_band,
                                    motion_alters_signal=mapping.motion_alters_signal,
-                                   source=source, max_bands=self.settings.drift_auto_max_bands)
+                                   source=source, max_bands=self.settings.drift_auto_max_bands,
+                                   already=already)
         if why is not None:
             offset_x = (alarm.offset_x if shift is None and alarm.offset_x else
                         md.size_in_task_units(fn, offset_s, lo=mapping.range_lo,
@@ -625,7 +629,7 @@ class CalibrationService:
         episode.proposal = None
         self._re_reference(session, mapping=mapping, episode=episode, offset_s=offset_s,
                            since_id=alarm.since, at=at, actor=actor, readings=readings,
-                           x_shift=shift)
+                           x_shift=shift, auto_offset=already + offset_s)
         return True
 
     def _propose(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
@@ -704,10 +708,12 @@ class CalibrationService:
     def _re_reference(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                       offset_s: float, since_id: int | None, at: datetime, actor: str,
                       readings: dict[str, float] | None = None,
-                      x_shift: float | None = None) -> None:
+                      x_shift: float | None = None, auto_offset: float | None = None) -> None:
         """A pure offset of the signal: move s_ref by it (a new reference, same position), and
         re-learn the tuples learned under the old reference since the drift began with the
-        offset taken out (the originals are retired with the reason, not deleted)."""
+        offset taken out (the originals are retired with the reason, not deleted).
+        ``auto_offset``: None when a person applies it, else ChangeCal's own move of the
+        reference in all (``models.Reference.auto_offset``)."""
         old = repo.get_reference(session, reference_id=mapping.reference_id) if mapping.reference_id else None
         if old is None or mapping.s_ref is None:
             self._episode_action(episode, at, "reported", "no reference to move: record one")
@@ -722,6 +728,7 @@ class CalibrationService:
         new = m.Reference(mapping_id=mapping.id, position=old.position,
                           readings=readings if readings is not None else {},
                           s_ref=_finite(old.s_ref + offset_s + shift, "s_ref"), offsets=offsets,
+                          auto_offset=auto_offset,
                           note=f"drift episode {episode.id}: s_ref {old.s_ref:.4g} "
                                f"{offset_s:+.4g}" + ("" if readings else " (derived from the "
                                                      "residuals, no readings)"),

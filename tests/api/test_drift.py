@@ -164,6 +164,14 @@ def test_reference_check(client):
     # estimates now use the new reference
     a = run_attempt(client, now, 80.0, offset=12.0)
     assert a["right_first_time"]
+    assert now["reference"]["auto_offset"] == pytest.approx(12.0)   # ChangeCal's own move
+    # 12 more counts: within 3 bands for this check, but 24 in all since a person recorded
+    # the reference; ChangeCal does not walk the reference away by itself
+    more = post(client, f"/mappings/{m['id']}/reference/check",
+                {"readings": {"sensor1": S_REF + 24}})
+    assert not more["re_referenced"] and more["episode"]["needs_operator"]
+    assert "+24 in all" in more["episode"]["proposal"]["reason"]
+    assert mapping_now(client, m)["reference"]["s_ref"] == pytest.approx(S_REF + 12)
     # 28 more counts: more than 3 noise bands, not re-referenced by itself
     far = post(client, f"/mappings/{m['id']}/reference/check",
                {"readings": {"sensor1": S_REF + 40}})
@@ -177,6 +185,7 @@ def test_reference_check(client):
     now = mapping_now(client, m)
     assert now["reference"]["s_ref"] == pytest.approx(S_REF + 40)
     assert now["reference"]["readings"] == {"sensor1": S_REF + 40}
+    assert now["reference"]["auto_offset"] is None        # a person accepted it
     assert client.post(f"{API}/drift/{far['episode']['id']}/apply", json={}).status_code == 409
 
 

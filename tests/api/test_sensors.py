@@ -121,7 +121,7 @@ def test_attempts_say_the_offsets_they_used(client):
     assert t["s"] == pytest.approx(distance_signal(40.0) - S_REF, abs=0.2)   # offset taken out
 
 
-def test_a_step_beyond_the_cap_is_bounded_and_waits_then_is_followed(client):
+def test_a_step_beyond_the_bound_is_applied_up_to_it_and_the_rest_waits(client):
     a = mapping(client, cell="E", name="Distance E", ref={"sensor1": S_REF})
     rot = mapping(client, cell="E", name="Rotation E", ref={"sensor1": 300.0, "sensor2": 300.0})
     reference_readings(client, "E", {"sensor1": [S_REF] * NINE}, mapping=a["id"])
@@ -135,28 +135,38 @@ def test_a_step_beyond_the_cap_is_bounded_and_waits_then_is_followed(client):
     out = reference_readings(client, "E", {"sensor1": [S_REF + step] * NINE},
                              mapping=a["id"])    # two outliers on one side: a step
     s1 = out["sensors"][0]
-    assert s1["estimate"] == pytest.approx(step, abs=0.5)
-    assert s1["offset"] == pytest.approx(first["offset"] + cap) and s1["history"][0]["capped"]
+    assert s1["estimate"] == pytest.approx(step, abs=0.5) and s1["decided_offset"] == 0.0
+    assert s1["offset"] == pytest.approx(cap) and s1["history"][0]["capped"]
     assert s1["history"][0]["step"] and s1["needs_operator"]
     for m in (a, rot):
         mm = client.get(f"{API}/mappings/{m['id']}").json()
         assert mm["drift"]["needs_operator"] and mm["drift"]["source"] == "sensor"
         assert mm["drift"]["proposal"]["source"] == "sensor"
         assert mm["drift"]["proposal"]["sensor_offset"] == pytest.approx(step, abs=0.5)
-    # each further confirming reading moves it by at most the cap; then nothing waits
-    out = reference_readings(client, "E", {"sensor1": [S_REF + step] * NINE}, mapping=a["id"])
-    assert out["sensors"][0]["offset"] == pytest.approx(first["offset"] + 2 * cap)
-    out = reference_readings(client, "E", {"sensor1": [S_REF + step] * NINE}, mapping=a["id"])
-    s1 = out["sensors"][0]
-    assert s1["offset"] == pytest.approx(step, abs=0.5) and not s1["needs_operator"]
+    # readings that confirm the step do not take it further by themselves: a person decides
+    for _ in range(3):
+        out = reference_readings(client, "E", {"sensor1": [S_REF + step] * NINE},
+                                 mapping=a["id"])
+        s1 = out["sensors"][0]
+        assert s1["offset"] == pytest.approx(cap) and s1["needs_operator"]
+        assert s1["history"][0]["capped"]
+    assert estimate(client, a, S_REF + step)["offsets"] == {"sensor1": pytest.approx(cap)}
     for m in (a, rot):
-        mm = client.get(f"{API}/mappings/{m['id']}").json()
-        assert mm["drift"] is None
-        (ep,) = client.get(f"{API}/mappings/{m['id']}/drift").json()
-        assert ep["status"] == "resolved" and "followed" in ep["resolution"]
+        assert client.get(f"{API}/mappings/{m['id']}").json()["drift"]["needs_operator"]
     changes = [e["data"]["change"] for e in client.get(
         f"{API}/mappings/{a['id']}/events", params={"kind": "sensor.offset_applied"}).json()]
     assert max(abs(c) for c in changes) <= cap + 1e-9
+    assert sum(changes) == pytest.approx(cap)
+    # the sensor settles back within the bound (the bracket moved back): followed, no wait
+    for _ in range(2):
+        out = reference_readings(client, "E", {"sensor1": [S_REF + 10.0] * NINE},
+                                 mapping=a["id"])
+    s1 = out["sensors"][0]
+    assert s1["offset"] == pytest.approx(10.0, abs=0.5) and not s1["needs_operator"]
+    for m in (a, rot):
+        assert client.get(f"{API}/mappings/{m['id']}").json()["drift"] is None
+        (ep,) = client.get(f"{API}/mappings/{m['id']}/drift").json()
+        assert ep["status"] == "resolved" and "came back within" in ep["resolution"]
 
 
 def test_an_operator_applies_or_dismisses_a_sensor_proposal(client):
@@ -170,10 +180,13 @@ def test_an_operator_applies_or_dismisses_a_sensor_proposal(client):
     assert applied["status"] == "resolved" and not applied["needs_operator"]
     s1 = sensors(client, "F")["sensor1"]
     assert s1["offset"] == pytest.approx(40.0, abs=0.5) and s1["history"][0]["kind"] == "applied"
+    assert s1["decided_offset"] == pytest.approx(s1["offset"])   # a person accepted it
     assert client.get(f"{API}/mappings/{a['id']}").json()["drift"] is None   # the sibling too
     # a second knock, dismissed: the tracker goes back to the applied offset
     for _ in range(2):
         reference_readings(client, "F", {"sensor1": [S_REF + 100.0] * NINE}, mapping=a["id"])
+    knocked = sensors(client, "F")["sensor1"]
+    assert knocked["offset"] == pytest.approx(s1["decided_offset"] + knocked["max_step"])
     ep = client.get(f"{API}/mappings/{a['id']}").json()["drift"]
     post(client, f"/drift/{ep['id']}/dismiss", {"reason": "the rod was not in the cup"})
     s1 = sensors(client, "F")["sensor1"]
@@ -189,9 +202,14 @@ def test_reset_and_undo(client):
     before = sensors(client, "G")["sensor1"]
     r = post(client, "/cells/G/sensors/sensor1/reset", {"reason": "new sensor fitted"})
     assert r["offset"] == 0.0 and r["estimate"] == 0.0 and r["history"][0]["kind"] == "reset"
+    assert r["decided_offset"] == 0.0
+    r = post(client, "/cells/G/sensors/sensor1/reset", {"offset": 4.0, "reason": "measured"})
+    assert r["offset"] == r["decided_offset"] == 4.0
+    post(client, "/cells/G/sensors/sensor1/reset/undo", {})
     assert estimate(client, a, S_REF)["offsets"] == {"sensor1": 0.0}
     u = post(client, "/cells/G/sensors/sensor1/reset/undo", {})
     assert u["offset"] == pytest.approx(before["offset"])
+    assert u["decided_offset"] == before["decided_offset"] == 0.0
     assert u["estimate"] == pytest.approx(before["estimate"])
     assert u["history"][0]["kind"] == "undo"
     assert client.post(f"{API}/cells/G/sensors/sensor1/reset/undo", json={}).status_code == 409
@@ -266,7 +284,7 @@ def test_a_mapping_moved_to_another_cell_takes_its_offsets_from_then_on(client):
     assert later > 0.0
 
 
-def test_a_waiting_proposal_from_residuals_is_withdrawn_once_the_sensor_explains_it(client):
+def test_a_waiting_proposal_from_residuals_gives_way_to_the_sensor_that_explains_it(client):
     from tests.api.test_drift import learn, make_distance
 
     m = make_distance(client, name="Residual D")
@@ -279,8 +297,12 @@ def test_a_waiting_proposal_from_residuals_is_withdrawn_once_the_sensor_explains
                            mapping=m["id"])
     (after,) = [e for e in client.get(f"{API}/mappings/{m['id']}/drift").json()
                 if e["id"] == ep["id"]]
-    assert not after["needs_operator"] and after["proposal"] is None
     assert any(a["action"] == "withdrawn" for a in after["actions"])
+    # what is left for the operator is the sensor's offset: 4 bands, more than ChangeCal
+    # applies by itself (3), so 3 are applied to every mapping that reads it and 1 waits
+    assert after["needs_operator"] and after["proposal"]["source"] == "sensor"
+    assert after["proposal"]["sensor_offset"] == pytest.approx(20.0, abs=0.5)
+    assert sensors(client, "default")["sensor1"]["offset"] == pytest.approx(3 * 5.0)
     # and what is estimated now has the offset taken out
     e = estimate(client, m, distance_signal(50.0) + 20.0)
     assert e["x_est"] == pytest.approx(50.0, abs=8.0)

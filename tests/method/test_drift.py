@@ -179,6 +179,26 @@ def test_an_automatic_re_reference_is_bounded_and_never_case_2_from_residuals(
         assert why is not None and "not re-referenced" in why
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(min_value=-40.0, max_value=40.0), max_size=30),
+       st.floats(min_value=0.1, max_value=10.0), st.floats(min_value=0.5, max_value=5.0))
+def test_alarms_within_the_bound_each_cannot_walk_a_reference_away(offsets, band, max_bands):
+    """The service keeps what ChangeCal moved a reference by itself (``already``) and adds
+    each re-reference it makes; in all it never exceeds the bound, however many alarms."""
+    already = 0.0
+    for offset in offsets:
+        why = auto_re_reference(offset, noise_band=band, motion_alters_signal=False,
+                                source="reference_check", max_bands=max_bands, already=already)
+        if why is None:
+            already += offset
+        else:
+            assert "noise bands" in why
+        assert abs(already) <= max_bands * band + 1e-9
+    kw = {"noise_band": 5.0, "motion_alters_signal": False, "source": "residuals"}
+    assert auto_re_reference(10.0, already=10.0, **kw) is not None       # 20 in all
+    assert auto_re_reference(-10.0, already=10.0, **kw) is None          # back towards it
+
+
 def test_the_default_bound_is_three_noise_bands():
     assert AUTO_RE_REFERENCE_MAX_BANDS == 3.0
     kw = {"noise_band": 5.0, "motion_alters_signal": False, "source": "residuals"}

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from changecal.method.offset import (
     OffsetConfig,
     OffsetTracker,
+    bounded,
     capped,
     observation,
     pose_variance,
@@ -95,6 +96,33 @@ def test_capped() -> None:
     assert capped(1.0, -8.0, 3.0) == (-2.0, True)
     with pytest.raises(ValueError):
         capped(0.0, 1.0, 0.0)
+
+
+def test_bounded_examples() -> None:
+    assert bounded(0.0, 2.0, decided=0.0, limit=3.0) == (2.0, False)
+    assert bounded(2.0, 8.0, decided=0.0, limit=3.0) == (3.0, True)     # the bound, not +3
+    assert bounded(3.0, 8.0, decided=0.0, limit=3.0) == (3.0, True)     # stays: a person decides
+    assert bounded(3.0, 8.0, decided=6.0, limit=3.0) == (6.0, True)     # from what was decided
+    assert bounded(40.0, 45.0, decided=0.0, limit=3.0) == (40.0, True)  # never further out
+    assert bounded(40.0, 20.0, decided=0.0, limit=3.0) == (37.0, True)  # back, by one step
+    with pytest.raises(ValueError):
+        bounded(0.0, 1.0, decided=0.0, limit=math.inf)
+
+
+@PROPS
+@given(applied=offsets, target=offsets, decided=offsets,
+       limit=st.floats(min_value=0.01, max_value=50.0))
+def test_bounded_never_leaves_its_bounds(applied, target, decided, limit) -> None:
+    new, held = bounded(applied, target, decided=decided, limit=limit)
+    eps = 1e-9 * (1 + abs(applied) + abs(target) + abs(decided))
+    assert min(applied, target) - eps <= new <= max(applied, target) + eps   # towards target
+    assert abs(new - applied) <= limit + eps                                  # one step
+    # within decided ± limit, or no further from it than it was
+    assert (abs(new - decided) <= limit + eps
+            or abs(new - decided) <= abs(applied - decided) + eps)
+    assert held == (new != target)
+    if abs(target - applied) <= limit - eps and abs(target - decided) <= limit - eps:
+        assert new == target and not held
 
 
 def test_config_refuses_nonsense() -> None:

@@ -153,9 +153,11 @@ def test_ours_tracks_a_step_and_recovers_paper_does_not(live_server) -> None:
     """The +8-count step is about 5 of our Distance noise bands (1.5 counts, 3 σ of nine
     readings). Sensor 1's offset is tracked from the reference moments of the Rotation loop
     (the rod held at p_ref; after a search its offset in the cup is known to ± half a search
-    step): two readings that agree on the step, applied by at most 3 bands per update to both
-    mappings of the cell; the Distance tuples learned under the step are re-learned. The
-    estimates recover; the reference is not moved (the offset is the sensor's)."""
+    step): two readings that agree on the step. By itself ChangeCal applies 3 bands of it to
+    both mappings of the cell; the rest waits for an operator, whom the simulated cell plays
+    (it applies the proposal before the next execution). The Distance tuples learned under the
+    step are re-learned. The estimates recover; the reference is not moved (the offset is the
+    sensor's)."""
     sc = _early_step()
     ours = run_drift_one("ours", 2, scenario=sc, n=34, url=live_server.url)
     paper = run_drift_one("paper", 2, scenario=sc, n=34, url=live_server.url)
@@ -171,7 +173,18 @@ def test_ours_tracks_a_step_and_recovers_paper_does_not(live_server) -> None:
         [d["id"], ours.service["rotation"]["id"]])
     assert s1["offset"] == pytest.approx(8.2, abs=2.5)     # +40 mV ≈ 8.2 counts
     assert not s1["needs_operator"]
-    assert max(abs(h["applied"] - h["applied_before"]) for h in s1["history"]) <= s1["max_step"]
+    by_itself = [h for h in s1["history"] if h["kind"] == "reading"]
+    assert max(abs(h["applied"] - h["applied_before"]) for h in by_itself) <= s1["max_step"]
+    decided = 0.0     # by itself never further than max_step from what a person decided
+    for h in reversed(s1["history"]):
+        if h["kind"] == "applied":
+            decided = h["applied"]
+        elif h["kind"] == "reading":
+            assert abs(h["applied"] - decided) <= s1["max_step"] + 1e-9
+    # the step is beyond the bound: a person (the simulated operator) applied the rest, once
+    assert [h["kind"] for h in s1["history"]].count("applied") == 1
+    assert sum(r.operator_decisions for r in ours.records) == 1
+    assert s1["decided_offset"] == pytest.approx(s1["offset"], abs=1.0)
     for key in ("distance", "rotation"):
         assert not any(e["needs_operator"] for e in ours.service[key]["episodes"])
     detected = [e for e in d["events"] if e["kind"] == "drift.detected"]

@@ -282,8 +282,8 @@ def size_in_task_units(fn: Any, offset_s: float, *, lo: float, hi: float) -> flo
 
 
 def auto_re_reference(offset_s: float, *, noise_band: float, motion_alters_signal: bool,
-                      source: str, max_bands: float = AUTO_RE_REFERENCE_MAX_BANDS
-                      ) -> str | None:
+                      source: str, max_bands: float = AUTO_RE_REFERENCE_MAX_BANDS,
+                      already: float = 0.0) -> str | None:
     """Whether ``auto`` may re-reference by ``offset_s`` by itself: None if it may, else why
     not (then the episode waits for an operator, with the offset as its proposal).
 
@@ -291,7 +291,10 @@ def auto_re_reference(offset_s: float, *, noise_band: float, motion_alters_signa
       residuals (``source`` ``residuals``): its loops drive the signal to 0 whatever the
       offset, so its residuals hardly see an offset, and what they do show is as likely a
       wrong early fit as a drift. A reference check measures the offset directly.
-    - The offset must be finite and at most ``max_bands`` noise bands.
+    - The offset must be finite and at most ``max_bands`` noise bands, and so must the
+      reference's whole automatic move: ``already`` (what ChangeCal moved the reference by
+      itself since a person last recorded or accepted one) plus ``offset_s``. Alarms that
+      each stay within the bound cannot walk a reference away step by step.
     """
     if motion_alters_signal and source == "residuals":
         return ("the robot's motion alters this mapping's signal: it is not re-referenced from "
@@ -302,6 +305,11 @@ def auto_re_reference(offset_s: float, *, noise_band: float, motion_alters_signa
     if abs(offset_s) > bound:
         return (f"the offset {offset_s:+.4g} is more than {max_bands:g} noise bands "
                 f"({bound:.4g}): larger than ChangeCal changes by itself")
+    total = already + offset_s
+    if not math.isfinite(total) or abs(total) > bound:
+        return (f"with it, ChangeCal would have moved the reference by {total:+.4g} in all "
+                f"since a person last recorded or accepted one, more than {max_bands:g} noise "
+                f"bands ({bound:.4g}): larger than ChangeCal changes by itself")
     return None
 
 

@@ -28,7 +28,8 @@ Everything is pure: the array functions (:func:`predict`, :func:`observation`,
 :func:`update`, :func:`track`) broadcast over numpy arrays; :class:`OffsetTracker` is a small
 frozen state with ``to_dict``/``from_dict`` (like :class:`changecal.method.drift.Monitor`) that
 the service stores per sensor. :func:`capped` bounds how far an *applied* offset may follow
-the tracked one in one update; :func:`pose_variance` is the pose term ``σ_pose²`` of a part
+the tracked one in one update, :func:`bounded` also how far it may go by itself from the offset
+a person last decided (beyond, a person decides); :func:`pose_variance` is the pose term ``σ_pose²`` of a part
 within ``± x_uncertainty`` of its pose.
 """
 
@@ -49,6 +50,7 @@ __all__ = [
     "OffsetTracker",
     "StepResult",
     "Update",
+    "bounded",
     "capped",
     "observation",
     "pose_variance",
@@ -395,3 +397,23 @@ def capped(applied: float, target: float, cap: float) -> tuple[float, bool]:
         return float(target), False
     return float(applied + math.copysign(cap, change)), True
 
+
+
+def bounded(applied: float, target: float, *, decided: float, limit: float
+            ) -> tuple[float, bool]:
+    """The applied offset after following ``target`` by itself, and whether it was held back.
+
+    It moves towards ``target`` by at most ``limit`` (> 0) in one update, and never further
+    than ``limit`` from ``decided`` (the offset a person last set or accepted): beyond that a
+    person decides. An applied offset that lies outside ``decided ± limit`` already (set
+    before this bound existed) is never moved further out, only back towards it.
+
+    The result lies between ``applied`` and ``target`` (both included); it is ``target``
+    exactly when that is within both bounds, and then ``held`` is False.
+    """
+    if not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f"limit must be a finite number > 0, got {limit!r}")
+    step, held = capped(applied, target, limit)
+    lo, hi = min(decided - limit, applied), max(decided + limit, applied)
+    inside = min(max(step, lo), hi)
+    return float(inside), held or inside != step

@@ -1963,6 +1963,11 @@ export interface components {
         ReferencePublic: {
             /** Actor */
             actor: string;
+            /**
+             * Auto Offset
+             * @description null: recorded (or a re-reference accepted) by a person. A number: a re-reference ChangeCal made by itself, and how far it has moved s_ref by itself in all since the last reference a person recorded or accepted (at most drift_auto_max_bands noise bands).
+             */
+            auto_offset?: number | null;
             /** Id */
             id: number;
             /** Mapping Id */
@@ -2091,8 +2096,13 @@ export interface components {
              */
             created_at: string;
             /**
+             * Decided Offset
+             * @description The offset a person last set (a reset) or accepted (a proposal applied); 0 until then. By itself ChangeCal keeps the applied offset within ± `max_step` of it; beyond, an operator decides.
+             */
+            decided_offset: number;
+            /**
              * Estimate
-             * @description The tracker's estimate of the offset; the applied offset follows it by at most `max_step` per update.
+             * @description The tracker's estimate of the offset; the applied offset follows it by at most `max_step` per update, and at most `max_step` away from `decided_offset`.
              */
             estimate: number;
             /**
@@ -2111,12 +2121,12 @@ export interface components {
             mappings: number[];
             /**
              * Max Step
-             * @description The most the applied offset changes in one update: drift_auto_max_bands × the smallest noise band per unit of this channel among the mappings that read it; null while no mapping reads it.
+             * @description The most the applied offset changes by itself, in one update and in all from `decided_offset`: drift_auto_max_bands × the smallest noise band per unit of this channel among the mappings that read it; null while no mapping reads it.
              */
             max_step: number | null;
             /**
              * Needs Operator
-             * @description A larger change than max_step waits for an operator on these mappings' drift episodes.
+             * @description The estimate lies beyond what ChangeCal applies by itself: the rest waits for an operator on these mappings' drift episodes (apply or dismiss).
              */
             needs_operator: boolean;
             /**
@@ -2186,7 +2196,7 @@ export interface components {
             at: string;
             /**
              * Capped
-             * @description The applied offset followed the estimate by only the most ChangeCal changes in one update.
+             * @description The applied offset followed the estimate only as far as ChangeCal changes it by itself (max_step in one update, and from the decided offset).
              */
             capped: boolean;
             /**
