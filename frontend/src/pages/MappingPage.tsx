@@ -1,5 +1,6 @@
 import { api, messageOf, type ApiEvent, type Mapping } from "../api/client";
 import { DriftBanner } from "../components/Drift";
+import { Sensors } from "../components/Sensors";
 import { Loading, Notice, Tabs, WriteButton } from "../components/ui";
 import { caseShort, caseText, coordinateLabel, num, qty, when } from "../format";
 import { go, useLiveRefresh, useResource } from "../hooks";
@@ -78,6 +79,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
         </Notice>
       )}
       {m.deleted_at && <Notice kind="warn">This mapping was deleted on {when(m.deleted_at)}. Its history stays readable; nothing new is learned.</Notice>}
+      <Sensors mapping={m} onChanged={mapping.reload} />
 
       <Tabs tabs={TABS} active={active} onSelect={setTab} />
       <div className="tab-body">
