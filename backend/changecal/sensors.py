@@ -18,7 +18,6 @@ mapping; an operator can reset a sensor and undo the reset.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 from datetime import datetime
