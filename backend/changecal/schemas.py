@@ -809,6 +809,18 @@ class ChangeFunctionPublic(BaseModel):
     curve: Curve = Field(description="f_est sampled over the range: s = f(x).")
     inverse: Curve = Field(description="f_est⁻¹ sampled over the signal: x = f⁻¹(s).")
     expected_error: Curve = Field(description="Expected error of x_est along the inverse's s.")
+    signal_span: float = Field(description="|f(range_hi) - f(range_lo)|: how far the signal "
+                               "moves over the allowed range (signal units).")
+    noise_band_share: float | None = Field(description="2 x noise_band / signal_span: the share "
+                                           "of that span the noise band covers (null for a flat "
+                                           "function).")
+    no_change: tuple[float, float] = Field(description="The displacements (task units, within "
+                                           "the range) whose signal reads as no change: the "
+                                           "noise band carried through the inverse.")
+    warning: str | None = Field(description="Set when the noise band covers more than a third "
+                                "of the signal's span: the signal tells too few displacements "
+                                "apart from no change (a corrective loop stops anywhere inside "
+                                "`no_change`).")
 
 
 class ExecutionOutcome(BaseModel):

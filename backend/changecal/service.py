@@ -150,6 +150,19 @@ def _fit(xs: list[float] | np.ndarray, ss: list[float] | np.ndarray, weights: np
                       weights=w, domain=domain, x_uncertainty=u, noise_sigma=noise_sigma)
 
 
+def _band_warning(cover: method.BandCoverage, noise_band: float, unit: str) -> str | None:
+    """What the function view says when the noise band covers too much of the signal."""
+    if not cover.warn:
+        return None
+    share = ("all" if not math.isfinite(cover.share) or cover.share >= 1
+             else f"{cover.share:.0%}")
+    lo, hi = cover.no_change
+    return (f"The noise band ±{noise_band:g} covers {share} of the signal's span over the range "
+            f"({cover.span:.4g}): a part anywhere from {lo:+.3g} to {hi:+.3g} {unit} reads as no "
+            f"change, and a corrective loop may stop anywhere there. Narrow the noise band (to "
+            f"about 3 σ of a reading), send several readings, or use a signal that moves more.")
+
+
 def noise_sigma(mapping: m.Mapping) -> tuple[float, str]:
     """σ of one reading of the mapping's signal and where it comes from (:func:`mr.reading_sigma`)."""
     return mr.reading_sigma(mapping.noise_sigma, mapping.noise_sigma_source, mapping.noise_band)
@@ -1764,16 +1777,21 @@ class CalibrationService:
             lo, hi = cfg["range_lo"], cfg["range_hi"]
             curve = method.sample(fn, lo, hi, points)
             err = fn.expected_error(curve["s_inv"], cfg["noise_band"])
+            cover = method.band_coverage(fn, lo, hi, cfg["noise_band"])
+            unit = cfg.get("unit") or mapping.unit
             return sc.ChangeFunctionPublic(
                 mapping_id=mapping.id, at=when, estimator=cfg["estimator"], kind=fn.kind,
                 cv_error=fn.cv_error, candidates=fn.candidates or {}, initial=fn.initial,
                 increasing=fn.increasing, tuples_used=fn.n_tuples, noise_band=cfg["noise_band"],
-                range_lo=lo, range_hi=hi, unit=cfg.get("unit") or mapping.unit,
+                range_lo=lo, range_hi=hi, unit=unit,
                 knots=sc.Curve(x=fn.x_knots.tolist(), s=fn.s_knots.tolist()),
                 curve=sc.Curve(x=curve["x"].tolist(), s=curve["s"].tolist()),
                 inverse=sc.Curve(x=curve["x_inv"].tolist(), s=curve["s_inv"].tolist()),
                 expected_error=sc.Curve(x=np.asarray(err, float).tolist(),
                                         s=curve["s_inv"].tolist()),
+                signal_span=cover.span,
+                noise_band_share=cover.share if math.isfinite(cover.share) else None,
+                no_change=cover.no_change, warning=_band_warning(cover, cfg["noise_band"], unit),
             )
 
         return self._read(work)

@@ -131,3 +131,23 @@ def test_latest_readings_for_recording_the_reference(client):
     latest = client.get(f"{API}/mappings/{m['id']}/readings/latest").json()
     assert latest["readings"] == {"sensor1": 340.0, "sensor2": 310.0}
     assert latest["source"] == "corrective_loop"
+
+
+def test_the_function_warns_when_the_noise_band_covers_too_much_of_the_signal(client):
+    # Rotation as the issue found it: about ±20 counts over ±10°, a ±10-count band
+    flat = post(client, "/mappings", {**TABLE2_ROTATION, "initial_slope": 2.0})
+    fn = client.get(f"{API}/mappings/{flat['id']}/function").json()
+    assert fn["signal_span"] == pytest.approx(40.0)
+    assert fn["noise_band_share"] == pytest.approx(0.5)
+    lo, hi = fn["no_change"]
+    assert lo == pytest.approx(-5.0) and hi == pytest.approx(5.0)
+    assert "covers 50% of the signal's span" in fn["warning"]
+    assert "-5 to +5 deg" in fn["warning"]
+    # narrowed to 3 counts the same signal is fine, and says nothing
+    r = client.patch(f"{API}/mappings/{flat['id']}", json={"noise_band": 3.0})
+    assert r.status_code == 200, r.text
+    fn = client.get(f"{API}/mappings/{flat['id']}/function").json()
+    assert fn["noise_band_share"] == pytest.approx(0.15) and fn["warning"] is None
+    steep = post(client, "/mappings", TABLE2_DISTANCE)
+    fn = client.get(f"{API}/mappings/{steep['id']}/function").json()
+    assert fn["warning"] is None and fn["noise_band_share"] < 1 / 3

@@ -9,7 +9,9 @@ from hypothesis import strategies as st
 
 from changecal.method.estimator import (
     ESTIMATOR_KINDS,
+    NOISE_BAND_SHARE_WARN,
     FittedFunction,
+    band_coverage,
     change_detected,
     estimate,
     fit,
@@ -248,6 +250,41 @@ def test_sample():
     assert np.all(np.diff(data["x_inv"]) <= 0)
     with pytest.raises(ValueError):
         sample(fn, 1.0, 1.0)
+
+
+@PROPS
+@given(tuple_sets, st.sampled_from(ESTIMATOR_KINDS), slopes,
+       st.floats(min_value=0.0, max_value=500.0))
+def test_band_coverage_is_what_the_band_covers_of_the_signal(pairs, kind, slope, band):
+    x, s = arrays(pairs)
+    fn = fit(x, s, kind=kind, initial_slope=slope)
+    cover = band_coverage(fn, LO, HI, band)
+    ends = fn.forward(np.array([LO, HI]))
+    assert cover.span == pytest.approx(abs(ends[1] - ends[0]))
+    if cover.span > 0:
+        assert cover.share == pytest.approx(2 * band / cover.span)
+    assert cover.warn == (cover.share > NOISE_BAND_SHARE_WARN)
+    x_lo, x_hi = cover.no_change
+    assert LO <= x_lo <= x_hi <= HI
+    # inside the no-change interval the signal is within the band (up to the inverse's own
+    # deviation from the forward at PCHIP's non-knots: a fraction of the band)
+    inside = fn.forward(np.linspace(x_lo, x_hi, 21))
+    assert np.all(np.abs(inside) <= band * 1.5 + 1e-6 * max(1.0, cover.span))
+
+
+def test_band_coverage_of_a_flat_rotation_signal_warns_and_a_steep_one_does_not():
+    # the Rotation pair: about ±20 counts over ±10°, a ±10-count band
+    flat = fit([-10.0, -5.0, 5.0, 10.0], [-20.0, -12.0, 12.0, 20.0], kind="linear")
+    cover = band_coverage(flat, -10.0, 10.0, 10.0)
+    assert cover.span == pytest.approx(40.0)
+    assert cover.share == pytest.approx(0.5) and cover.warn
+    assert cover.no_change[0] == pytest.approx(-4.1666, abs=1e-3)
+    assert cover.no_change[1] == pytest.approx(4.1666, abs=1e-3)
+    steep = fit([-10.0, 10.0], [-200.0, 200.0], kind="linear")
+    assert not band_coverage(steep, -10.0, 10.0, 10.0).warn
+    assert band_coverage(steep, -10.0, 10.0, 0.0).share == 0.0
+    with pytest.raises(ValueError):
+        band_coverage(steep, -10.0, 10.0, math.nan)
 
 
 @pytest.mark.parametrize(

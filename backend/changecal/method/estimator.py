@@ -967,3 +967,37 @@ def sample(fn: FittedFunction, lo: float, hi: float, n: int = 200) -> dict[str, 
     s = fn.forward(x)
     s_inv = np.linspace(min(s[0], s[-1]), max(s[0], s[-1]), n)
     return {"x": x, "s": s, "s_inv": s_inv, "x_inv": fn.inverse(s_inv, lo, hi)}
+
+
+#: A noise band that covers more than this share of the signal's span over the range is
+#: warned about: the signal then tells too few displacements apart from no change (issue 11:
+#: a ±10-count band on a rotation signal of ±15–30 counts let a rod 8° off count as aligned).
+NOISE_BAND_SHARE_WARN = 1.0 / 3.0
+
+
+@dataclass(frozen=True)
+class BandCoverage:
+    """How much of a function's signal the noise band covers over a range.
+
+    ``span`` = |f(hi) − f(lo)| (signal units; f is monotone); ``share`` = 2·band / span (inf for
+    a flat function), the share of that span inside ``[−band, +band]``; ``no_change`` the
+    displacements ``(x_lo, x_hi)`` whose signal reads as no change, clamped to the range;
+    ``warn``: ``share > NOISE_BAND_SHARE_WARN``.
+    """
+
+    span: float
+    share: float
+    no_change: tuple[float, float]
+    warn: bool
+
+
+def band_coverage(fn: FittedFunction, lo: float, hi: float, noise_band: float) -> BandCoverage:
+    """The noise band's coverage of ``fn``'s signal over [lo, hi] (see :class:`BandCoverage`)."""
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"need finite lo < hi, got lo={lo}, hi={hi}")
+    if not (math.isfinite(noise_band) and noise_band >= 0):
+        raise ValueError(f"need a finite noise_band >= 0, got {noise_band!r}")
+    span = abs(float(fn.forward(hi)) - float(fn.forward(lo)))
+    share = 2.0 * noise_band / span if span > 0 else math.inf
+    ends = sorted((float(fn.inverse(-noise_band, lo, hi)), float(fn.inverse(noise_band, lo, hi))))
+    return BandCoverage(span, share, (ends[0], ends[1]), share > NOISE_BAND_SHARE_WARN)

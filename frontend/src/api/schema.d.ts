@@ -989,16 +989,39 @@ export interface components {
             knots: components["schemas"]["Curve"];
             /** Mapping Id */
             mapping_id: number;
+            /**
+             * No Change
+             * @description The displacements (task units, within the range) whose signal reads as no change: the noise band carried through the inverse.
+             */
+            no_change: [
+                number,
+                number
+            ];
             /** Noise Band */
             noise_band: number;
+            /**
+             * Noise Band Share
+             * @description 2 x noise_band / signal_span: the share of that span the noise band covers (null for a flat function).
+             */
+            noise_band_share: number | null;
             /** Range Hi */
             range_hi: number;
             /** Range Lo */
             range_lo: number;
+            /**
+             * Signal Span
+             * @description |f(range_hi) - f(range_lo)|: how far the signal moves over the allowed range (signal units).
+             */
+            signal_span: number;
             /** Tuples Used */
             tuples_used: number;
             /** Unit */
             unit: string;
+            /**
+             * Warning
+             * @description Set when the noise band covers more than a third of the signal's span: the signal tells too few displacements apart from no change (a corrective loop stops anywhere inside `no_change`).
+             */
+            warning: string | null;
         };
         /**
          * CheckBy

@@ -167,7 +167,16 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
           testid="expected-error"
         />
         <Stat label="Estimator" value={estimatorStat(mapping, f).value} sub={estimatorStat(mapping, f).sub} testid="estimator-stat" />
-        <Stat label="Noise band" value={`±${num(f.noise_band)}`} sub="sensor units: no change inside" />
+        <Stat
+          label="Noise band"
+          value={<span className={f.warning ? "warn-text" : ""}>±{num(f.noise_band)}</span>}
+          sub={
+            f.noise_band_share != null
+              ? `sensor units: no change inside · ${Math.round(Math.min(f.noise_band_share, 1) * 100)} % of the signal's span`
+              : "sensor units: no change inside"
+          }
+          testid="noise-band-stat"
+        />
         <Stat
           label="Drift monitor"
           value={<span className={mapping.drift ? "bad-text" : ""}>{mapping.drift ? "drift!" : `${num(mapping.drift_statistic)} σ`}</span>}
@@ -180,6 +189,12 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
           sub={f.increasing ? "signal rises as the part moves +" : "signal falls as the part moves +"}
         />
       </div>
+
+      {f.warning && (
+        <Notice kind="warn" title="The noise band covers much of the signal">
+          <span data-testid="band-warning">{f.warning}</span>
+        </Notice>
+      )}
 
       <div className={`time-travel${at !== null ? " past" : ""}`}>
         <label htmlFor="at-slider">
