@@ -8,17 +8,18 @@ aligns it with the corrective loop and drops it into the box.
 
 The side panels show, live, each mapping's change function as the ChangeCal service knows it
 (its tuples by source, the current estimate) against the true curve of the simulated sensor,
-the success counters, and the controls of the cell (start/pause, speed, run N executions, new
-rod, scenario).
+sensor 1's tracked offset over the executions (what the service applies against the cell's true
+drift), the success counters, and the controls of the cell (start/pause, speed, run N
+executions, new rod, scenario).
 
 Run::
 
     python -m sim.view --url http://127.0.0.1:8000 --port 8080
 
 then open http://127.0.0.1:8080. The cell talks to the service only through the Python SDK; the
-view reads the service for the plots (polling the mappings' revisions about once a second) and
-the cell for the scene (``snapshot()`` at 25 Hz). Units: the cell works in mm and degrees,
-viser in metres.
+view reads the service for the plots (polling the mappings' revisions about once a second,
+and the cell's sensors in the same round) and the cell for the scene (``snapshot()`` at
+25 Hz). Units: the cell works in mm and degrees, viser in metres.
 
 ``--fake`` (or ``--url ''``) shows ``sim.fake_cell.FakeCell`` instead, a scripted stand-in
 for developing the view; ``--scenario`` picks one of ``sim.scenarios``.
@@ -27,13 +28,15 @@ for developing the view; ``--scenario`` picks one of ``sim.scenarios``.
 from __future__ import annotations
 
 import argparse
+import bisect
 import math
 import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from datetime import UTC, datetime
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import viser
@@ -41,6 +44,9 @@ import viser.transforms as tf
 import viser.uplot
 
 from sim.snapshot import CellSnapshot, Counters, Pose
+
+if TYPE_CHECKING:
+    from changecal.sdk import Sensor, SensorUpdate
 
 MM = 1e-3  # viser works in metres
 
@@ -65,7 +71,9 @@ GANTRY = (120, 128, 140)
 
 class ViewRunner(Protocol):
     """What the view drives. :class:`RealRunner` adapts the simulated cell's
-    ``sim.controller.CellRunner`` to it; ``sim.fake_cell.FakeCell`` offers it directly."""
+    ``sim.controller.CellRunner`` to it; ``sim.fake_cell.FakeCell`` offers it directly.
+    A runner may also offer ``sensor1_track()`` (see :meth:`RealRunner.sensor1_track`) for the
+    offset plot."""
 
     scenarios: Sequence[str]
 
@@ -158,6 +166,13 @@ class RealRunner:
         if key == "rotation":
             return cell.true_rotation_function(x, cell.t)
         return None
+
+    def sensor1_track(self) -> tuple[str, list[OffsetSample]]:
+        """The service's name of the cell and sensor 1 after each execution of the current
+        scenario (not part of :class:`ViewRunner`: a runner without it, like the fake cell,
+        has its drift sampled by the view, see :func:`fake_sensor1_drift`)."""
+        inner = self.inner
+        return inner.mapping_names.cell, samples_from_records(inner.records)
 
     def close(self) -> None:
         self.inner.stop()
@@ -476,17 +491,199 @@ def plot_scales(x_range: tuple[float, float], y_range: tuple[float, float]
             "y": viser.uplot.Scale(auto=False, range=y_range)}
 
 
+# ---------------------------------------------------------------------------- sensor offsets
+
+SENSOR_CHANNEL = "sensor1"  # the one sensor with reference moments in the simulated cell
+SENSOR_HISTORY = 50  # updates of the sensor fetched per poll (the service's default)
+OFFSET_WINDOW = 200  # executions the offset plot shows, the newest
+STEP_EPS = 1e-3  # a step of the applied offset is drawn from n - STEP_EPS to n
+APPLIED_COLOUR = "#1f6fd1"  # the service's side, as the estimate in the change-function plots
+DRIFT_COLOUR = "#7a7a7a"  # the simulation's truth, as the true curves
+
+
+@dataclass(frozen=True)
+class OffsetSample:
+    """Sensor 1 after one execution, as the cell recorded it (counts)."""
+
+    n: int
+    drift: float = math.nan  # the cell's true drift of sensor 1 then
+    answered: float = math.nan  # the offset the service answered at its reference moment
+    ended: datetime | None = None  # when the execution ended (this process's clock, UTC)
+
+
+@dataclass(frozen=True)
+class SensorFeed:
+    """One read of the cell's sensors: ``sensors`` None when the read failed."""
+
+    cell: str
+    sensors: Sequence[Sensor] | None
+    fetched_at: datetime  # just before the request was sent (this process's clock)
+
+
+def utc(dt: datetime) -> datetime:
+    """A naive time is taken as UTC (what the service and the controller write)."""
+    return dt if dt.tzinfo is not None else dt.replace(tzinfo=UTC)
+
+
+def samples_from_records(records: Sequence[Any]) -> list[OffsetSample]:
+    """``sim.controller.ExecutionRecord``s → samples. ``sensor1_offset`` is only set at a
+    reference moment (after a search or a guided grasp), ``sensor1_drift`` at the alignment."""
+    out = []
+    for r in records:
+        try:
+            ended = utc(datetime.fromisoformat(r.at)) if r.at else None
+        except ValueError:
+            ended = None
+        out.append(OffsetSample(n=int(r.n), drift=float(r.sensor1_drift),
+                                answered=float(r.sensor1_offset), ended=ended))
+    return out
+
+
+def find_sensor(sensors: Sequence[Sensor] | None, channel: str = SENSOR_CHANNEL
+                ) -> Sensor | None:
+    return next((s for s in sensors or () if s.channel == channel), None)
+
+
+def applied_per_execution(samples: Sequence[OffsetSample], feed: SensorFeed | None,
+                          known: dict[int, float] | None = None,
+                          channel: str = SENSOR_CHANNEL) -> list[float]:
+    """The offset the service applied to ``channel`` after each execution.
+
+    The executions' own answers miss every change between reference moments (an operator who
+    applies a waiting offset before the next execution, a reset), so an execution that ended
+    before the sensors were read takes the sensor's history: the newest update that is not
+    later than its end (0 before the sensor's first update, when the history reaches back to
+    it). Those values are final and kept in ``known`` (the history holds only the newest
+    ``SENSOR_HISTORY`` updates). An execution the history cannot place takes ``known``, else
+    its own answer, else the value before it (0 before the first). The service's clock and
+    this process's are taken to agree (``make run``: one machine)."""
+    known = {} if known is None else known
+    sensor = find_sensor(feed.sensors, channel) if feed is not None else None
+    updates: list[SensorUpdate] = []
+    complete = False
+    if feed is not None and feed.sensors is not None:
+        updates = sorted((u for u in (sensor.history if sensor else ()) if u.at is not None),
+                         key=lambda u: (utc(u.at), u.id))
+        complete = sensor is None or len(sensor.history) < SENSOR_HISTORY
+    times = [utc(u.at) for u in updates if u.at is not None]
+    out: list[float] = []
+    prev = 0.0
+    for smp in samples:
+        value = known.get(smp.n)
+        if (value is None and feed is not None and feed.sensors is not None
+                and smp.ended is not None and utc(smp.ended) <= utc(feed.fetched_at)):
+            i = bisect.bisect_right(times, utc(smp.ended))
+            if i > 0:
+                value = float(updates[i - 1].applied)
+            elif complete:
+                value = float(updates[0].applied_before) if updates else 0.0
+            if value is not None:
+                known[smp.n] = value
+        if value is None:
+            value = smp.answered if math.isfinite(smp.answered) else prev
+        out.append(value)
+        prev = value
+    return out
+
+
+def offset_series() -> tuple[viser.uplot.Series, ...]:
+    """x (execution), the applied offset (a step line), the true drift (dashed)."""
+    return (
+        viser.uplot.Series(label="execution"),
+        viser.uplot.Series(label="applied by ChangeCal", stroke=APPLIED_COLOUR, width=2.5,
+                           points=viser.uplot.Series_Points(show=False)),
+        viser.uplot.Series(label="true drift", stroke=DRIFT_COLOUR, width=2, dash=(6.0, 4.0),
+                           spanGaps=True, points=viser.uplot.Series_Points(show=False)),
+    )
+
+
+def offset_plot_data(samples: Sequence[OffsetSample], applied: Sequence[float] | None
+                     ) -> tuple[tuple[np.ndarray, ...], tuple[float, float], tuple[float, float]]:
+    """uPlot's aligned data (execution, applied, true drift), the x and the y range, over the
+    newest ``OFFSET_WINDOW`` executions. ``applied`` (one per sample) None: not known (no
+    service), not drawn.
+
+    uPlot cannot draw a step line from Python (``paths`` is a JS callback), so where the
+    applied offset changes at execution n the data hold a point at n - ``STEP_EPS`` with the
+    value before; the drift is NaN there (``spanGaps`` joins it across)."""
+    if applied is not None and len(applied) != len(samples):
+        raise ValueError("one applied offset per sample")
+    first = max(0, len(samples) - OFFSET_WINDOW)
+    samples = list(samples)[first:]
+    values = list(applied)[first:] if applied is not None else [math.nan] * len(samples)
+    xs: list[float] = []
+    ys: list[float] = []
+    ds: list[float] = []
+    prev: float | None = None
+    for smp, a in zip(samples, values, strict=True):
+        if prev is not None and math.isfinite(a) and a != prev:
+            xs.append(smp.n - STEP_EPS)
+            ys.append(prev)
+            ds.append(math.nan)
+        xs.append(float(smp.n))
+        ys.append(a)
+        ds.append(smp.drift)
+        prev = a
+    if samples:
+        x_lo = float(samples[0].n - 1)
+        x_hi = float(max(samples[-1].n + 1, x_lo + 20))
+    else:
+        x_lo, x_hi = 0.0, 20.0
+    if not xs:  # uPlot wants some x; nothing is drawn against the explicit ranges
+        xs, ys, ds = [x_lo, x_hi], [math.nan, math.nan], [math.nan, math.nan]
+    finite = [v for v in (*ys, *ds) if math.isfinite(v)] + [0.0]
+    lo, hi = min(finite), max(finite)
+    pad = max((hi - lo) * 0.1, 1.0)
+    data = (np.array(xs, dtype=float), np.array(ys, dtype=float), np.array(ds, dtype=float))
+    return data, (x_lo, x_hi), (math.floor(lo - pad), math.ceil(hi + pad))
+
+
+def signed(v: float) -> str:
+    """+4.5, -0.3, +0.0 (never -0.0)."""
+    v = round(v, 1)
+    return f"{v + 0.0:+.1f}"
+
+
+def offset_markdown(feed: SensorFeed | None, drift: float | None, *, service: bool,
+                    channel: str = SENSOR_CHANNEL) -> str:
+    """One line under the offset plot: what the service applies to ``channel`` and estimates,
+    whether it waits for an operator, and the cell's true drift."""
+    true = (f" · true drift {signed(drift)}" if drift is not None and math.isfinite(drift)
+            else "")
+    if not service:
+        d = signed(drift) if drift is not None and math.isfinite(drift) else "–"
+        return f"{channel}: true drift {d} counts (no service: no tracked offset)"
+    if feed is None or feed.sensors is None:
+        return f"{channel}: the service's offsets are not read yet{true}"
+    s = find_sensor(feed.sensors, channel)
+    if s is None:
+        return f"{channel}: not tracked yet (no reference readings), applied +0.0 counts{true}"
+    how = "waits for an operator" if s.needs_operator else "follows by itself"
+    return (f"{channel}: applied {signed(s.offset)} counts, estimate {signed(s.estimate)} "
+            f"± {s.sigma:.1f}, {how}{true}")
+
+
+def fake_sensor1_drift(runner: Any) -> float | None:
+    """The fake cell's sensor-1 drift (counts), which it keeps to itself (``_s.drift``; it
+    has no execution records): the view samples it at the end of each execution."""
+    drift = getattr(getattr(runner, "_s", None), "drift", None)
+    return float(drift) if isinstance(drift, int | float) else None
+
+
 class ServiceFeed:
     """Polls the service for the mappings' functions and tuples, only when they changed.
 
     One GET of the mapping list a second; a mapping whose revision moved gets its function
     and tuples fetched again (the revision is bumped with every change that affects ``f_est``).
     ``names()`` says which mapping each plot shows now (it changes with the scenario).
+    With ``on_sensors``, one GET of the Distance mapping's cell's sensors a round as well (a
+    sensor's reading does not always bump a revision), passed on as a :class:`SensorFeed`.
     """
 
     def __init__(self, url: str, names: Callable[[], dict[str, str]],
                  on_change: Callable[[str, str, PlotInput], None],
-                 on_status: Callable[[str], None], interval: float = 1.0) -> None:
+                 on_status: Callable[[str], None], interval: float = 1.0, *,
+                 on_sensors: Callable[[SensorFeed], None] | None = None) -> None:
         from changecal.sdk import ChangeCal
 
         self.url = url
@@ -494,6 +691,7 @@ class ServiceFeed:
         self._names = names
         self._on_change = on_change
         self._on_status = on_status
+        self._on_sensors = on_sensors
         self._interval = interval
         self._seen: dict[str, tuple[str, int]] = {}  # key -> (mapping name, revision)
         self._stop = threading.Event()
@@ -509,10 +707,12 @@ class ServiceFeed:
         self._cc.close()
 
     def poll(self) -> None:
-        """One round: list the mappings, refetch those whose revision changed."""
+        """One round: list the mappings, refetch those whose revision changed, read the
+        Distance mapping's cell's sensors."""
         mappings = {mp.name: mp for mp in self._cc.mappings()}
         found = []
-        for key, name in self._names().items():
+        names = self._names()
+        for key, name in names.items():
             mp = mappings.get(name)
             if mp is None:
                 continue
@@ -526,10 +726,25 @@ class ServiceFeed:
                 curve_s=np.array(fn.curve.s), unit=mp.unit,
                 tuples=[(t.x, t.s, t.source) for t in tuples]))
             self._seen[key] = (name, mp.revision)
+        distance = mappings.get(names.get("distance", ""))
+        if self._on_sensors is not None and distance is not None:
+            self._on_sensors(self._read_sensors(distance.cell))
         if found:
             self._on_status(f"Service {self.url}: " + ", ".join(found) + ".")
         else:
             self._on_status(f"Service {self.url}: waiting for the cell to create its mappings.")
+
+    def _read_sensors(self, cell: str) -> SensorFeed:
+        """The cell's sensors (none for a 404: the service knows no such cell, or has no
+        sensors route); ``sensors`` None when the read failed otherwise."""
+        from changecal.sdk import ChangeCalError
+
+        fetched = datetime.now(UTC)
+        try:
+            sensors: Sequence[Sensor] | None = self._cc.sensors(cell, history=SENSOR_HISTORY)
+        except ChangeCalError as exc:
+            sensors = [] if exc.status == 404 else None
+        return SensorFeed(cell=cell, sensors=sensors, fetched_at=fetched)
 
     def _loop(self) -> None:
         from changecal.sdk import ChangeCalError
@@ -588,11 +803,32 @@ class GuiHandles:
     counters: viser.GuiMarkdownHandle
     service: viser.GuiMarkdownHandle
     plots: dict[str, viser.GuiUplotHandle]
+    offsets: viser.GuiUplotHandle
+    offset_text: viser.GuiMarkdownHandle
 
 
-def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[PlotSpec]
-              ) -> GuiHandles:
-    """The control panel (right) and the change-function panel (left), callbacks wired."""
+def build_offset_plot(gui: viser.GuiApi, service: bool
+                      ) -> tuple[viser.GuiUplotHandle, viser.GuiMarkdownHandle]:
+    """Sensor 1's tracked offset over the executions (empty until the first one ends) and
+    the line under it."""
+    data, x_range, y_range = offset_plot_data([], [] if service else None)
+    # small: it shares the control panel; the folder's label is its title
+    plot = gui.add_uplot(
+        data, offset_series(), scales=plot_scales(x_range, y_range),
+        axes=(viser.uplot.Axis(label="execution", size=24, labelSize=18, labelGap=0,
+                               ticks=viser.uplot.Axis_Ticks(size=4)),
+              viser.uplot.Axis(label="counts", size=34, labelSize=18, labelGap=0, space=18,
+                               ticks=viser.uplot.Axis_Ticks(size=4))),
+        legend=viser.uplot.Legend(show=True, live=False), height=125,
+        padding=(12, 14, 0, 0))
+    text = gui.add_markdown(offset_markdown(None, None, service=service))
+    return plot, text
+
+
+def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[PlotSpec],
+              service: bool = True) -> GuiHandles:
+    """The control panel (right) and the change-function panel (left), callbacks wired;
+    ``service``: the view reads a service (otherwise the offset plot shows the drift only)."""
     gui = server.gui
     gui.configure_theme(control_width="large", show_share_button=False,
                         brand_color=(31, 111, 209))
@@ -616,6 +852,8 @@ def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[Plo
                                     initial_value=runner.scenario)
     with gui.add_folder("Success"):
         counters = gui.add_markdown(counters_markdown(Counters()))
+    with gui.add_folder(f"Tracked offset of {SENSOR_CHANNEL}"):
+        offsets, offset_text = build_offset_plot(gui, service)
 
     panel = gui.add_panel()
     uplots: dict[str, viser.GuiUplotHandle] = {}
@@ -631,7 +869,7 @@ def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[Plo
                 axes=(viser.uplot.Axis(label=spec.x_label),
                       viser.uplot.Axis(label="s: signal (counts)")),
                 legend=viser.uplot.Legend(show=True, live=False), aspect=1.35)
-        service = gui.add_markdown("Service: not read yet.")
+        service_text = gui.add_markdown("Service: not read yet.")
     panel.dock_left()
     panel.set_width(400)
     gui.main_panel.dock_right()
@@ -667,8 +905,8 @@ def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[Plo
         runner.set_scenario(scenario.value)
 
     return GuiHandles(play=play, speed=speed, run_n=run_n, run=run, new_rod=new_rod,
-                      scenario=scenario, status=status, counters=counters, service=service,
-                      plots=uplots)
+                      scenario=scenario, status=status, counters=counters, service=service_text,
+                      plots=uplots, offsets=offsets, offset_text=offset_text)
 
 
 # ---------------------------------------------------------------------------- the app
@@ -693,10 +931,19 @@ class CellView:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._scene_loop, name="cell-view", daemon=True)
         self._feed = (ServiceFeed(url, runner.mapping_names, self._on_plot,
-                                  self._on_service_status, poll_seconds)
+                                  self._on_service_status, poll_seconds,
+                                  on_sensors=self._on_sensors)
                       if url else None)
         self._plot_lock = threading.Lock()
         self._y_ranges: dict[str, tuple[float, float]] = {}
+        # sensor 1's offset plot: fed by the scene loop (an execution ended) and the service feed
+        self._offset_lock = threading.Lock()
+        self._sensors: SensorFeed | None = None
+        self._executions = -1  # the counter the offset plot last saw
+        self._fake_samples: list[OffsetSample] = []  # a runner without records: sampled here
+        self._applied_known: dict[int, float] = {}  # final applied offsets, per execution
+        self._applied_cell: str | None = None  # ... of this cell
+        self._offset_shown: tuple[Any, ...] | None = None
         self.scene: SceneHandles | None = None
         self.gui: GuiHandles | None = None
         self.frames = 0
@@ -707,7 +954,7 @@ class CellView:
 
     def start(self) -> CellView:
         snap = self.runner.snapshot()
-        self.gui = build_gui(self.server, self.runner, self.plots)
+        self.gui = build_gui(self.server, self.runner, self.plots, service=self._feed is not None)
         self.scene = build_scene(self.server, snap)
         self.server.initial_camera.position = (-1.05, -1.95, 1.5)
         self.server.initial_camera.look_at = (0.18, 0.15, 0.0)
@@ -744,6 +991,8 @@ class CellView:
                         self.gui.play.label = label
                         self.gui.play.icon = (viser.Icon.PLAYER_PAUSE if self.runner.running
                                               else viser.Icon.PLAYER_PLAY)
+                if snap.counters.executions != self._executions:
+                    self._on_execution(snap)
                 self.frames += 1
             except Exception as exc:  # a bad frame must not kill the view
                 print(f"sim.view: frame failed: {type(exc).__name__}: {exc}")
@@ -769,6 +1018,55 @@ class CellView:
     def _on_service_status(self, text: str) -> None:
         if self.gui is not None:
             self.gui.service.content = text
+
+    def _on_execution(self, snap: CellSnapshot) -> None:
+        """An execution ended (or the counters restarted with a new scenario)."""
+        n = snap.counters.executions
+        self._executions = n
+        if not callable(getattr(self.runner, "sensor1_track", None)):
+            if self._fake_samples and n <= self._fake_samples[-1].n:
+                self._fake_samples.clear()
+            drift = fake_sensor1_drift(self.runner)
+            if n > 0:
+                self._fake_samples.append(OffsetSample(
+                    n=n, drift=math.nan if drift is None else drift,
+                    ended=datetime.now(UTC)))
+        self._refresh_offsets()
+
+    def _on_sensors(self, feed: SensorFeed) -> None:
+        self._sensors = feed
+        self._refresh_offsets()
+
+    def _refresh_offsets(self) -> None:
+        """Redraw sensor 1's offset plot and its line, if anything in them changed."""
+        if self.gui is None:
+            return
+        with self._offset_lock:
+            track = getattr(self.runner, "sensor1_track", None)
+            cell, samples = track() if callable(track) else (None, list(self._fake_samples))
+            feed = self._sensors
+            if feed is not None and cell is not None and feed.cell != cell:
+                feed = None  # the scenario changed: the feed has not read the new cell yet
+            applied = None
+            if self._feed is not None and cell is not None:  # records: the service's offsets
+                if cell != self._applied_cell:
+                    self._applied_known.clear()
+                    self._applied_cell = cell
+                applied = applied_per_execution(samples, feed, self._applied_known)
+            drift = samples[-1].drift if samples else None
+            data, x_range, y_range = offset_plot_data(samples, applied)
+            text = offset_markdown(feed, drift, service=self._feed is not None)
+            key = (tuple(tuple(round(v, 6) if math.isfinite(v) else None for v in a.tolist())
+                         for a in data), x_range, y_range, text)
+            if key == self._offset_shown:
+                return
+            with self.server.atomic():
+                handle = self.gui.offsets
+                handle.data = data
+                if self._offset_shown is None or self._offset_shown[1:3] != (x_range, y_range):
+                    handle.scales = plot_scales(x_range, y_range)
+                self.gui.offset_text.content = text
+            self._offset_shown = key
 
 
 def make_runner(url: str | None, *, fake: bool = False, seed: int = 0, speed: float = 1.0,
