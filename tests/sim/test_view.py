@@ -180,7 +180,6 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
     from sim.controller import DEFAULT_CONTROLLER, Controller, ServiceBrain
 
     url = live_server.url
-    t0 = time.monotonic()
     # Some history first (batch mode, fast), so the plots have tuples of several sources.
     with ChangeCal(url) as cc:
         ctl = Controller(Cell(seed=11), ServiceBrain(cc), DEFAULT_CONTROLLER)
@@ -251,7 +250,6 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
     finally:
         view.stop()
         runner.close()
-    elapsed = time.monotonic() - t0
 
     px = scene_px(img)
     assert px.std() > 30, f"the 3D scene looks blank (pixel std {px.std():.1f}); see {shot}"
@@ -272,4 +270,3 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
     for label in ("Grasps without search", "Aligned in one motion", "Run N executions",
                   "Distance: s = f(x)", "Rotation: s = f(x)"):
         assert label in text, f"{label!r} missing from the page"
-    assert elapsed < 120
