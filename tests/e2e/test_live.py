@@ -36,6 +36,7 @@ def test_plot_updates_live_from_attempts_and_a_corrective_loop(ui, post, api) ->
 
     # Hover a tuple: where it came from.
     tuple_id = api.get(f"/mappings/{d['id']}/tuples").json()[1]["id"]
+    page.get_by_test_id("function-plot").scroll_into_view_if_needed()  # the mouse hovers what is on screen
     pos = page.eval_on_selector('[data-testid="function-plot"]', f"el => el.tuplePosition({tuple_id})")
     page.mouse.move(pos["x"], pos["y"])
     tip = page.get_by_test_id("tuple-tip")

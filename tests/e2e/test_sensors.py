@@ -99,11 +99,15 @@ def wait_offset(page, card, offset: float) -> None:
 def test_a_mapping_without_reference_readings_says_how_to_post_them(controller, signed_in) -> None:
     m = controller.post("/mappings", {**TABLE2_DISTANCE, "name": "Quiet", "cell": CELL})
     ui = signed_in("viewer")
-    ui.open(f"mappings/{m['id']}")
+    ui.open(f"mappings/{m['id']}/reference")
     empty = ui.page.get_by_test_id("sensors-empty")
     empty.wait_for()
     assert "No reference readings yet for this cell's sensors" in empty.inner_text()
     assert f"/cells/{CELL}/reference-readings" in empty.inner_text()
+    # the mapping's page itself shows no sensor panel until a sensor it reads is tracked
+    ui.open(f"mappings/{m['id']}")
+    ui.page.get_by_test_id("function-tab").wait_for()
+    assert ui.page.get_by_test_id("sensors").count() == 0
 
 
 def test_a_step_beyond_the_bound_waits_then_reset_and_undo(controller, signed_in) -> None:

@@ -440,8 +440,11 @@ function SensorCard({ sensor: s, mapping, onChanged }: { sensor: Sensor; mapping
   );
 }
 
-/** The tracked sensors of the mapping's cell that this mapping reads. */
-export function Sensors({ mapping, onChanged }: { mapping: Mapping; onChanged?: () => void }) {
+/** The tracked sensors of the mapping's cell that this mapping reads. ``show="tracked"`` (the
+ * mapping page's top): the panel, only once a sensor it reads is tracked (tracking is opt-in:
+ * nothing changes until a controller posts reference readings). ``show="hint"`` (the Reference
+ * tab): only while none is, how to start. */
+export function Sensors({ mapping, onChanged, show = "tracked" }: { mapping: Mapping; onChanged?: () => void; show?: "tracked" | "hint" }) {
   const cell = mapping.cell;
   const list = useResource(
     (signal) =>
@@ -461,6 +464,20 @@ export function Sensors({ mapping, onChanged }: { mapping: Mapping; onChanged?: 
     onChanged?.();
   };
 
+  if (show === "hint") {
+    if (!list.data || mine.length > 0) return null;
+    return (
+      <section className="card sensors" data-testid="sensors-hint" data-cell={cell}>
+        <h3>Sensor offsets</h3>
+        <p className="muted" data-testid="sensors-empty">
+          <b>No reference readings yet for this cell's sensors.</b> A controller posts them to{" "}
+          <code>POST /api/v1/cells/{cell}/reference-readings</code> while the part stands at a known pose (the reference); ChangeCal then tracks
+          each sensor's offset and applies it to every mapping of the cell, within a bound; a larger change waits for an operator.
+        </p>
+      </section>
+    );
+  }
+  if (!list.error && (!list.data || mine.length === 0)) return null;
   return (
     <section className="card sensors" data-testid="sensors" data-cell={cell} data-sensors={mine.length}>
       <h3>
@@ -468,14 +485,6 @@ export function Sensors({ mapping, onChanged }: { mapping: Mapping; onChanged?: 
       </h3>
       {list.error ? (
         <Notice kind="error">{messageOf(list.error)}</Notice>
-      ) : !list.data ? (
-        <p className="muted">Loading…</p>
-      ) : mine.length === 0 ? (
-        <p className="muted" data-testid="sensors-empty">
-          <b>No reference readings yet for this cell's sensors.</b> A controller posts them to{" "}
-          <code>POST /api/v1/cells/{cell}/reference-readings</code> while the part stands at a known pose (the reference); ChangeCal then tracks
-          each sensor's offset and applies it to every mapping of the cell.
-        </p>
       ) : (
         mine.map((s) => <SensorCard key={s.id} sensor={s} mapping={mapping} onChanged={changed} />)
       )}

@@ -106,6 +106,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
               <h3>References recorded</h3>
               <ReferenceHistory mapping={m} />
             </section>
+            <Sensors mapping={m} show="hint" />
           </div>
         )}
         {active === "settings" && (
