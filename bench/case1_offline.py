@@ -32,7 +32,7 @@ import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(_ROOT / "backend"), str(_ROOT)]
-from changecal.method import estimate, fit  # noqa: E402
+from changecal.method import estimate, fit, smooth  # noqa: E402
 from changecal.method.readings import combine  # noqa: E402
 from sim.gp2d12 import SensorConfig, distance_from_counts, noisy_counts  # noqa: E402
 from sim.zoo import zoo_names, zoo_sensor  # noqa: E402
@@ -110,6 +110,10 @@ def main() -> None:
     ap.add_argument("--kinds", default="auto")
     ap.add_argument("--methods", default="paper,ours")
     ap.add_argument("--sensors", default="")
+    ap.add_argument("--lambda-rules", default="min",
+                    help="how the smooth kind chooses its penalty, side by side: min,one_se")
+    ap.add_argument("--intervals", default=str(smooth.INTERVALS),
+                    help="intervals of the smooth kind's spline, side by side: 24,64")
     args = ap.parse_args()
     names = [s for s in args.sensors.split(",") if s] or zoo_names()
     curves = [zoo_sensor(s) for s in names]
@@ -121,17 +125,23 @@ def main() -> None:
             oracle = [run(c, method="oracle", kind="", m=m, seed=sd)[0][50:].mean()
                       for sd in range(args.seeds)]
             row = [f"{c.name:18s} oracle {np.median(oracle):.3f}"]
-            for method in args.methods.split(","):
-                for kind in (args.kinds.split(",") if method != "paper" else ["linear"]):
-                    runs = [run(c, method=method, kind=kind, m=m, seed=sd)
-                            for sd in range(args.seeds)]
-                    res = [r for r, _ in runs]
-                    share = [r[50:].mean() / max(o, 1e-9) for r, o in zip(res, oracle, strict=True)]
-                    first20 = np.median([20 - r[:20].sum() for r in res])
-                    e50, e100 = (np.mean([e[k] for _, e in runs]) for k in (50, 100))
-                    row.append(f"{method}/{kind} {np.median(share):.3f} "
-                               f"[{np.min(share):.2f}] s20={first20:.0f} "
-                               f"expected@50 {e50:.3f} @100 {e100:.3f}")
+            variants = [(method, kind, rule, k) for method in args.methods.split(",")
+                        for kind in (args.kinds.split(",") if method != "paper" else ["linear"])
+                        for rule in (args.lambda_rules.split(",") if method != "paper"
+                                     else ["min"])
+                        for k in (args.intervals.split(",") if method != "paper"
+                                  else [str(smooth.INTERVALS)])]
+            for method, kind, rule, k in variants:
+                smooth.LAMBDA_RULE, smooth.INTERVALS = rule, int(k)
+                runs = [run(c, method=method, kind=kind, m=m, seed=sd)
+                        for sd in range(args.seeds)]
+                res = [r for r, _ in runs]
+                share = [r[50:].mean() / max(o, 1e-9) for r, o in zip(res, oracle, strict=True)]
+                first20 = np.median([20 - r[:20].sum() for r in res])
+                e50, e100 = (np.mean([e[k] for _, e in runs]) for k in (50, 100))
+                row.append(f"{method}/{kind}/{rule}/{k} {np.median(share):.3f} "
+                           f"[{np.min(share):.2f}] s20={first20:.0f} "
+                           f"expected@50 {e50:.3f} @100 {e100:.3f}")
             print("  ".join(row), f"({time.perf_counter() - t0:.0f}s)", flush=True)
 
 

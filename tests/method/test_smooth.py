@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from changecal.method import estimate, fit
-from changecal.method.smooth import _window, fit_smooth_spline
+from changecal.method.smooth import _window, choose_lambda, fit_smooth_spline
 
 #: Derandomised, without the example database: the same examples on every run and in CI. A
 #: random search found a right guess at a tolerance of 1 mm moved by 1.1 mm when the added
@@ -211,3 +211,21 @@ def test_problems_solved_together_equal_each_solved_alone(seed):
         a, t = objective(i, alone[0]), objective(i, together[i])
         assert abs(a - t) <= 1e-5 * (1.0 + abs(a))
         assert objective(i, together[i]) <= objective(i, np.maximum(start[i], lower))
+
+
+def test_choose_lambda_takes_the_smoothest_penalty_the_noise_cannot_tell_from_the_best():
+    rng = np.random.default_rng(3)
+    base = rng.exponential(1.0, 40)
+    noise = rng.normal(0.0, 0.3, 40)
+    contributions = {0.1: base, 1.0: base + noise - noise.mean() + 0.01,
+                     10.0: base + 0.02, 300.0: base + 5.0}
+    scores = {r: float(c.sum()) for r, c in contributions.items()}
+    assert choose_lambda(scores, contributions, "min") == min(scores, key=scores.get)
+    chosen = choose_lambda(scores, contributions, "one_se")
+    # 300 is clearly worse; 10 is worse by 0.02 on every tuple alike (a paired difference
+    # without spread is no noise); 1.0 differs from the best only by noise
+    assert chosen == 1.0
+    flat = {0.1: base, 10.0: base + 0.02}
+    assert choose_lambda({r: float(c.sum()) for r, c in flat.items()}, flat, "one_se") == 0.1
+    with pytest.raises(ValueError):
+        choose_lambda(scores, contributions, "median")

@@ -361,7 +361,7 @@ def _fit_unit(x: np.ndarray, s: np.ndarray, w: np.ndarray, u: np.ndarray, lo: fl
                     np.repeat(d.we[None], b, axis=0), np.repeat(d.wc[None], b, axis=0))
     fits = {float(rel): fit for rel, fit in zip(rels, deltas, strict=True)}
     scores, misses = _cv_scores(fits, t, m, d, sigma, lower, lam_scale)
-    rel = min(scores, key=lambda r: (scores[r], -r))
+    rel = choose_lambda(scores, {r: ww_all * misses[r] ** 2 for r in scores}, LAMBDA_RULE)
     delta = fits[rel]
     x_nodes, s_nodes = t, _design(t, t) @ delta
     if not np.any(t == 0.0):  # the root is a knot
@@ -380,6 +380,29 @@ def _fit_unit(x: np.ndarray, s: np.ndarray, w: np.ndarray, u: np.ndarray, lo: fl
 
 #: Folds of the cross-validation that chooses λ (and of "auto"'s choice of the kind).
 FOLDS = 5
+
+#: How λ is chosen from the cross-validated misses: "min", the smallest error; "one_se", the
+#: smoothest λ whose error exceeds the smallest by at most one standard error of the
+#: difference (paired over the tuples: the usual guard against following the noise).
+LAMBDA_RULE = "min"
+
+
+def choose_lambda(scores: dict[float, float], contributions: dict[float, np.ndarray],
+                  rule: str = "min") -> float:
+    """The relative penalty chosen from each one's CV score (the sum of ``contributions``,
+    one (n,) array per penalty: a tuple's weighted squared miss)."""
+    best = min(scores, key=lambda r: (scores[r], -r))
+    if rule == "min":
+        return best
+    if rule != "one_se":
+        raise ValueError(f"unknown rule {rule!r}")
+    for rel in sorted(scores, reverse=True):
+        if rel <= best:
+            break
+        d = contributions[rel] - contributions[best]
+        if len(d) > 1 and float(d.sum()) <= math.sqrt(len(d) * float(np.var(d, ddof=1))):
+            return rel
+    return best
 
 
 def fold_of(x: np.ndarray, folds: int = FOLDS) -> np.ndarray:
