@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from importlib.resources import files
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
@@ -65,6 +67,10 @@ def _tokens_optional_in_schema(app: FastAPI) -> None:
     app.openapi = openapi  # type: ignore[method-assign]
 
 
+#: Where the API documentation page's Swagger UI files are served (no CDN: works offline).
+DOCS_ASSETS = "/docs-assets"
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
 
@@ -93,6 +99,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         ),
         lifespan=lifespan,
         generate_unique_id_function=_operation_id,
+        docs_url=None,   # served below from fastapi-offline's Swagger UI files: a cell PC is
+        redoc_url=None,  # often offline, and FastAPI's default page loads Swagger UI from a CDN
     )
     app.state.settings = settings
     errors.install(app)
@@ -109,6 +117,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     if not settings.tokens_required:
         _tokens_optional_in_schema(app)
+
+    app.mount(DOCS_ASSETS, StaticFiles(directory=str(files("fastapi_offline") / "static")),
+              name="docs-assets")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json", title="ChangeCal API",
+            swagger_js_url=f"{DOCS_ASSETS}/swagger-ui-bundle.js",
+            swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
+            swagger_favicon_url=f"{DOCS_ASSETS}/favicon.png")
 
     index = settings.frontend_dir / "index.html"
     if index.is_file():
