@@ -1776,7 +1776,8 @@ class CalibrationService:
                           noise_sigma=fit_noise_sigma(mapping))
             lo, hi = cfg["range_lo"], cfg["range_hi"]
             curve = method.sample(fn, lo, hi, points)
-            err = fn.expected_error(curve["s_inv"], cfg["noise_band"])
+            # as an estimate's: never more than the range's span
+            err = np.minimum(fn.expected_error(curve["s_inv"], cfg["noise_band"]), hi - lo)
             cover = method.band_coverage(fn, lo, hi, cfg["noise_band"])
             unit = cfg.get("unit") or mapping.unit
             return sc.ChangeFunctionPublic(

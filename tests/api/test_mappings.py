@@ -151,3 +151,17 @@ def test_the_function_warns_when_the_noise_band_covers_too_much_of_the_signal(cl
     steep = post(client, "/mappings", TABLE2_DISTANCE)
     fn = client.get(f"{API}/mappings/{steep['id']}/function").json()
     assert fn["warning"] is None and fn["noise_band_share"] < 1 / 3
+
+
+def test_expected_error_never_exceeds_the_range_span(client):
+    # a force sensor on a 0-15 mm peg, the initial guess far off: a reading of 30 N is clamped
+    m = post(client, "/mappings", {"name": "Peg", "coordinate": "translation_z",
+                                   "signal": "force", "noise_band": 0.9,
+                                   "motion_alters_signal": False, "range_lo": 0.0,
+                                   "range_hi": 15.0, "initial_slope": 0.05})
+    post(client, f"/mappings/{m['id']}/reference", {"position": 0.0, "readings": {"force": 0.0}})
+    est = post(client, f"/mappings/{m['id']}/estimate", {"readings": {"force": 30.0}})
+    assert est["clamped"] and est["x_est"] == 15.0
+    assert 0 < est["expected_error"] <= 15.0
+    fn = client.get(f"{API}/mappings/{m['id']}/function").json()
+    assert fn["expected_error"]["x"] and max(fn["expected_error"]["x"]) <= 15.0

@@ -236,7 +236,8 @@ def test_estimate_agrees_with_inverse(pairs, kind, s, noise_band):
     unclamped = fn.inverse(s)
     assert result.clamped == (not -50.0 <= unclamped <= 80.0)
     expected = fn.expected_error(s, noise_band) + abs(unclamped - result.x_est)
-    assert result.expected_error == pytest.approx(expected)
+    # ... never more than the range's span: a part in the range is no further from x_est
+    assert result.expected_error == pytest.approx(min(expected, 80.0 - -50.0))
 
 
 def test_sample():

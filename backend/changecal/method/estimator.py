@@ -942,13 +942,17 @@ def estimate(fn: FittedFunction, s: float, *, noise_band: float, lo: float, hi: 
     says whether ``|s| > noise_band``, but the estimate is not forced to 0 there (on a flat
     signal the band covers more than the task's tolerance, and 0 is then a worse guess than the
     function's; on a steep one ``inverse(s)`` is as good as 0 in the band).
-    ``expected_error`` is ``fn.expected_error(s)`` plus, when clamped, the distance clamped away.
+    ``expected_error`` is ``fn.expected_error(s)`` plus, when clamped, the distance clamped away,
+    never more than the range's span ``hi - lo`` (a part within the range cannot be further
+    from an estimate within it).
     """
     s = float(s)
     detected = change_detected(s, noise_band)
     unclamped = float(fn.inverse(s))
     x_est = float(fn.inverse(s, lo, hi))
     error = float(fn.expected_error(s, noise_band)) + abs(unclamped - x_est)
+    if math.isfinite(hi - lo):
+        error = min(error, hi - lo)
     return Estimate(detected, x_est, x_est != unclamped, error)
 
 
