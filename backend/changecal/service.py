@@ -1776,8 +1776,7 @@ class CalibrationService:
                           noise_sigma=fit_noise_sigma(mapping))
             lo, hi = cfg["range_lo"], cfg["range_hi"]
             curve = method.sample(fn, lo, hi, points)
-            # as an estimate's: never more than the range's span
-            err = np.minimum(fn.expected_error(curve["s_inv"], cfg["noise_band"]), hi - lo)
+            err = method.expected_error_in_range(fn, curve["s_inv"], cfg["noise_band"], lo, hi)
             cover = method.band_coverage(fn, lo, hi, cfg["noise_band"])
             unit = cfg.get("unit") or mapping.unit
             return sc.ChangeFunctionPublic(

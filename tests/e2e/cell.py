@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import httpx
+
 from tests.conftest import TABLE2_DISTANCE, TABLE2_ROTATION
 
 S_REF = 400.0  # sensor 1 at the reference
@@ -55,3 +57,21 @@ def corrective_loop(post: Post, mapping_id: int, angle: float) -> dict:
         applied += loop["move"]
         loop = post(f"/loops/{loop['id']}/readings", readings())
     return loop
+
+
+class OperatorClient:
+    """The robot controller and the integrator's scripts: plain HTTP with an operator token."""
+
+    def __init__(self, base: str, token: str) -> None:
+        self.client = httpx.Client(base_url=f"{base}/api/v1", timeout=15,
+                                   headers={"Authorization": f"Bearer {token}"})
+
+    def post(self, path: str, body: dict | None = None) -> dict:
+        r = self.client.post(path, json=body if body is not None else {})
+        assert r.status_code in (200, 201), r.text
+        return r.json()
+
+    def get(self, path: str, **params) -> dict | list:
+        r = self.client.get(path, params=params)
+        assert r.status_code == 200, r.text
+        return r.json()

@@ -14,11 +14,10 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 
 from tests.conftest import TABLE2_DISTANCE
-from tests.e2e.cell import P_REF, S_REF, distance_signal
+from tests.e2e.cell import P_REF, S_REF, OperatorClient, distance_signal
 from tests.e2e.conftest import ROOT, Browser
 from tests.e2e.test_access import ENABLED_UNMARKED, WRITE_CONTROLS
 
@@ -30,22 +29,8 @@ TOLERANCE = 5.0  # mm: the grasp holds when the estimate is this close
 
 
 
-class Cell:
+class Cell(OperatorClient):
     """The robot controller and the integrator's scripts: plain HTTP with an operator token."""
-
-    def __init__(self, base: str, token: str) -> None:
-        self.client = httpx.Client(base_url=f"{base}/api/v1", timeout=15,
-                                   headers={"Authorization": f"Bearer {token}"})
-
-    def post(self, path: str, body: dict | None = None) -> dict:
-        r = self.client.post(path, json=body if body is not None else {})
-        assert r.status_code in (200, 201), r.text
-        return r.json()
-
-    def get(self, path: str, **params) -> dict | list:
-        r = self.client.get(path, params=params)
-        assert r.status_code == 200, r.text
-        return r.json()
 
     def distance(self, name: str, **config) -> dict:
         m = self.post("/mappings", {**TABLE2_DISTANCE, "name": name, **config})

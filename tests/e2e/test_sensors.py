@@ -11,11 +11,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 
-import httpx
 import pytest
 
 from tests.conftest import TABLE2_DISTANCE
-from tests.e2e.cell import P_REF, S_REF
+from tests.e2e.cell import P_REF, S_REF, OperatorClient
 from tests.e2e.conftest import ROOT, Browser
 from tests.e2e.test_access import ENABLED_UNMARKED, WRITE_CONTROLS
 
@@ -34,22 +33,8 @@ def sig(v: float) -> str:
     return f"−{text}" if v < 0 and text.strip("0.") else text
 
 
-class Controller:
+class Controller(OperatorClient):
     """The robot controller and the integrator's scripts, with an operator token."""
-
-    def __init__(self, base: str, token: str) -> None:
-        self.client = httpx.Client(base_url=f"{base}/api/v1", timeout=15,
-                                   headers={"Authorization": f"Bearer {token}"})
-
-    def post(self, path: str, body: dict | None = None) -> dict:
-        r = self.client.post(path, json=body if body is not None else {})
-        assert r.status_code in (200, 201), r.text
-        return r.json()
-
-    def get(self, path: str, **params) -> dict | list:
-        r = self.client.get(path, params=params)
-        assert r.status_code == 200, r.text
-        return r.json()
 
     def sensor(self, channel: str = "sensor1") -> dict:
         return next(s for s in self.get(f"/cells/{CELL}/sensors") if s["channel"] == channel)

@@ -950,10 +950,19 @@ def estimate(fn: FittedFunction, s: float, *, noise_band: float, lo: float, hi: 
     detected = change_detected(s, noise_band)
     unclamped = float(fn.inverse(s))
     x_est = float(fn.inverse(s, lo, hi))
-    error = float(fn.expected_error(s, noise_band)) + abs(unclamped - x_est)
-    if math.isfinite(hi - lo):
-        error = min(error, hi - lo)
+    error = float(expected_error_in_range(fn, s, noise_band, lo, hi, clamped_by=abs(unclamped - x_est)))
     return Estimate(detected, x_est, x_est != unclamped, error)
+
+
+def expected_error_in_range(fn: FittedFunction, s: FloatOrArray, noise_band: float, lo: float,
+                            hi: float, *, clamped_by: FloatOrArray = 0.0) -> FloatOrArray:
+    """``fn.expected_error(s)`` plus the distance an estimate was clamped by, never more than
+    the range's span ``hi - lo`` (a part within the range is no further from an estimate
+    within it). Shapes as ``s``."""
+    error = np.asarray(fn.expected_error(s, noise_band), float) + clamped_by
+    if math.isfinite(hi - lo):
+        error = np.minimum(error, hi - lo)
+    return float(error) if np.ndim(error) == 0 else error
 
 
 def sample(fn: FittedFunction, lo: float, hi: float, n: int = 200) -> dict[str, np.ndarray]:
