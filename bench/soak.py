@@ -156,7 +156,8 @@ def loop(rec: Recorder, c: httpx.Client, rng: random.Random, mid: int) -> None:
             rec.post(c, "POST /loops/{id}/abort", f"/loops/{lp['id']}/abort", {})
             break
         applied += lp["move"]
-        lp = rec.post(c, "POST /loops/{id}/readings", f"/loops/{lp['id']}/readings", rd(applied))
+        lp = rec.post(c, "POST /loops/{id}/readings", f"/loops/{lp['id']}/readings",
+                      {**rd(applied), "after_move": lp["move_number"]})
 
 
 def soak(url: str, pid: int, controllers: int, duration: float) -> dict:

@@ -62,7 +62,7 @@ for a in 7 -4 9 -8 3; do
     move=$(jq .move <<<"$loop"); moves="$moves $(printf %.2f "$move")"
     applied=$(python3 -c "print($applied + $move)")
     left=$(python3 -c "print($a - $applied)")
-    loop=$(j -X POST $API/loops/$id/readings -d "{\"readings\": {\"sensor1\": $(sensor1 0), \"sensor2\": $(sensor2 $left)}}")
+    loop=$(j -X POST $API/loops/$id/readings -d "{\"readings\": {\"sensor1\": $(sensor1 0), \"sensor2\": $(sensor2 $left)}, \"after_move\": $(jq .move_number <<<"$loop")}")
   done
   jq -r "\"   loop $id (rotated $a deg): moves [$moves ] -> \" + .status + \" (\" + .reason + \"), tuples learned \" + (.tuples_learned|tostring)" <<<"$loop"
 done
@@ -76,4 +76,4 @@ first=$(j "$API/mappings/$D/events?kind=tuple.added" | jq -r '.[0].at')
 j "$API/mappings/$D/function?points=5&at=$first" | jq -c '{at, tuples_used, s: (.curve.s | map(.*10|round/10))}'
 j "$API/mappings/$D/function?points=5" | jq -c '{tuples_used, s: (.curve.s | map(.*10|round/10))}'
 echo "-- a reading for a finished loop:"
-j -X POST $API/loops/1/readings -d '{"readings": {"sensor1": 1, "sensor2": 2}}' | jq -c .
+j -X POST $API/loops/1/readings -d '{"readings": {"sensor1": 1, "sensor2": 2}, "after_move": 99}' | jq -c .

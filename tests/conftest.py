@@ -26,6 +26,7 @@ from changecal.main import create_app
 from changecal.migrate import upgrade
 from changecal.models import Base
 from changecal.schemas import Role, TokenCreate
+from changecal.serve import uvicorn_options
 from changecal.service import CalibrationService
 
 # No time limit per example: these machines are shared and noisy, and speed is measured by
@@ -116,7 +117,7 @@ class LiveServer:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=self.port,
-                                log_level="warning", lifespan="on")
+                                log_level="warning", lifespan="on", **uvicorn_options(settings))
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 

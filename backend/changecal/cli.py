@@ -38,8 +38,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except TokensMissing as exc:
         print(f"changecal: {exc}", file=sys.stderr)
         return 2
+    from changecal.serve import uvicorn_options
+
     uvicorn.run("changecal.main:create_app", factory=True, host=settings.host, port=settings.port,
-                workers=1, log_level=args.log_level)
+                workers=1, log_level=args.log_level, **uvicorn_options(settings))
     return 0
 
 

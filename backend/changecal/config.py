@@ -62,10 +62,22 @@ class Settings(BaseSettings):
     # the largest request body in bytes (413 above it; 0: no limit). 4 MiB holds the largest
     # import (10 000 tuples) with readings and notes; see docs/decisions.md
     max_body_bytes: int = Field(default=4 * MIB, ge=0)
+    # a connection that has not sent a whole request head this long after connecting (or after
+    # its last answer) is closed; open connections (event streams included) are capped (503)
+    header_timeout_seconds: float = Field(default=10.0, gt=0, le=600)
+    max_connections: int = Field(default=1000, ge=1, le=100_000)
     frontend_dir: Path = PROJECT_ROOT / "frontend" / "dist"
     idempotency_ttl_hours: float = Field(default=24.0, gt=0)
     fit_cache_size: int = Field(default=256, ge=1)
+    # an attempt with no step for this long is cancelled (it leaves the guidance queue)
+    attempt_timeout_hours: float = Field(default=12.0, gt=0, le=24 * 365)
     sse_poll_seconds: float = Field(default=0.5, gt=0, le=10)
+    # a comment line on an idle event stream this often, so that proxies keep it open
+    sse_heartbeat_seconds: float = Field(default=15.0, gt=0, le=300)
+    # open event streams: at most this many per credential (an API token; in open mode every
+    # caller without a token is one credential) and in total; one more is a 429
+    sse_max_streams_per_credential: int = Field(default=16, ge=1, le=10_000)
+    sse_max_streams: int = Field(default=256, ge=1, le=100_000)
     # how long a SQLite writer waits for the lock before the request is a 503
     sqlite_busy_timeout_ms: int = Field(default=15_000, ge=0, le=600_000)
     migrate_on_start: bool = True

@@ -7,12 +7,15 @@ class ChangeCalError(Exception):
     status_code = 400
 
     def __init__(self, message: str, *, field: str | None = None,
-                 errors: list[tuple[str, str]] | None = None) -> None:
+                 errors: list[tuple[str, str]] | None = None,
+                 extra: dict[str, object] | None = None) -> None:
         super().__init__(message)
         self.message = message
         self.field = field
         # (field, message) pairs; one error names its own field
         self.errors = errors if errors is not None else ([(field, message)] if field else [])
+        # more members of the JSON body beside detail and errors (a 410's deleted_at, …)
+        self.extra = extra or {}
 
 
 class BadRequest(ChangeCalError):
@@ -23,6 +26,12 @@ class BadRequest(ChangeCalError):
 
 class NotFound(ChangeCalError):
     status_code = 404
+
+
+class Gone(ChangeCalError):
+    """The thing existed and was deleted (a mapping): the body says when (``deleted_at``)."""
+
+    status_code = 410
 
 
 class Conflict(ChangeCalError):
@@ -47,6 +56,12 @@ class Unauthorized(ChangeCalError):
 
 class PayloadTooLarge(ChangeCalError):
     status_code = 413
+
+
+class TooManyRequests(ChangeCalError):
+    """A cap on open resources (event streams) is reached; retry after one closes."""
+
+    status_code = 429
 
 
 class Unavailable(ChangeCalError):

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import asyncio
+import logging
+import weakref
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.resources import files
 
-from fastapi import FastAPI
+import anyio
+from fastapi import APIRouter, Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse
@@ -15,13 +19,25 @@ from fastapi.staticfiles import StaticFiles
 
 from changecal import __version__
 from changecal.api import errors
-from changecal.api.guard import HostCheck, RequestGuard
-from changecal.api.routes import attempts, history, loops, mappings, sensors, system, tuples
+from changecal.api.guard import HostCheck, RequestGuard, SecurityHeaders
+from changecal.api.query import known_query_only
+from changecal.api.routes import (
+    attempts,
+    document_errors,
+    history,
+    loops,
+    mappings,
+    sensors,
+    system,
+    tuples,
+)
 from changecal.config import Settings, get_settings
 from changecal.db import Database
 from changecal.events import Notifier
 from changecal.migrate import upgrade
 from changecal.service import CalibrationService
+
+log = logging.getLogger("changecal")
 
 API_PREFIX = "/api/v1"
 
@@ -35,6 +51,17 @@ PLACEHOLDER = """<!doctype html><html lang="en"><head><meta charset="utf-8">
 
 class TokensMissing(RuntimeError):
     pass
+
+
+async def _expire_attempts(service: CalibrationService, settings: Settings) -> None:
+    """Every minute (sooner for a short timeout): cancel attempts that waited too long."""
+    interval = min(60.0, settings.attempt_timeout_hours * 3600.0 / 10.0)
+    while True:
+        await asyncio.sleep(interval)
+        try:
+            await anyio.to_thread.run_sync(service.expire_attempts)
+        except Exception:  # the database is away: try again next time
+            log.warning("could not expire timed-out attempts", exc_info=True)
 
 
 def check_startup(settings: Settings, service: CalibrationService) -> None:
@@ -67,6 +94,19 @@ def _tokens_optional_in_schema(app: FastAPI) -> None:
     app.openapi = openapi  # type: ignore[method-assign]
 
 
+def _document_errors(app: FastAPI, routers: list[APIRouter]) -> None:
+    """Each operation lists only the error statuses it can answer (``routes.document_errors``)."""
+    generate = app.openapi
+    routes = [r for router in routers for r in router.routes if isinstance(r, APIRoute)]
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            app.openapi_schema = document_errors(generate(), routes)
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+
+
 #: Where the API documentation page's Swagger UI files are served (no CDN: works offline).
 DOCS_ASSETS = "/docs-assets"
 
@@ -83,9 +123,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         service = CalibrationService(db, settings, Notifier())
         check_startup(settings, service)
         app.state.service = service
+        sweeper = asyncio.get_running_loop().create_task(_expire_attempts(service, settings))
         try:
             yield
         finally:
+            sweeper.cancel()
             db.dispose()
 
     app = FastAPI(
@@ -103,17 +145,33 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,  # often offline, and FastAPI's default page loads Swagger UI from a CDN
     )
     app.state.settings = settings
+    app.state.event_hubs = weakref.WeakKeyDictionary()  # one event hub per event loop
     errors.install(app)
-    # Outermost last: the Host check, then CORS, then the guard of writes and bodies (inside
-    # CORS, so that its refusals of an allowed origin carry CORS headers); see api/guard.py.
+    # The pages the service writes itself: their inline script or style is allowed by its hash.
+    docs_html = get_swagger_ui_html(
+        openapi_url=app.openapi_url or "/openapi.json", title="ChangeCal API",
+        swagger_js_url=f"{DOCS_ASSETS}/swagger-ui-bundle.js",
+        swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
+        swagger_favicon_url=f"{DOCS_ASSETS}/favicon.png").body.decode()
+    index = settings.frontend_dir / "index.html"
+    pages = {"/docs": docs_html} | ({} if index.is_file() else {"/": PLACEHOLDER})
+    # Outermost last: the security headers, the Host check, then CORS, then the guard of writes
+    # and bodies (inside CORS, so that its refusals of an allowed origin carry CORS headers); see
+    # api/guard.py.
     app.add_middleware(RequestGuard, settings=settings)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["*"], allow_headers=["*"])
     app.add_middleware(HostCheck, allowed=settings.allowed_host_names)
+    app.add_middleware(SecurityHeaders, pages=pages)
+    # every API route: a query parameter it does not take is a 422 (api/query.py)
+    checked = [Depends(known_query_only)]
     for module in (mappings, attempts, loops, tuples, sensors, history, system):
-        app.include_router(module.router, prefix=API_PREFIX)
-    app.include_router(mappings.drift_router, prefix=API_PREFIX)
+        app.include_router(module.router, prefix=API_PREFIX, dependencies=checked)
+    app.include_router(mappings.drift_router, prefix=API_PREFIX, dependencies=checked)
+    # each operation's schema lists the errors it can answer (routes.document_errors)
+    _document_errors(app, [mappings.drift_router, *(m.router for m in (
+        mappings, attempts, loops, tuples, sensors, history, system))])
 
     if not settings.tokens_required:
         _tokens_optional_in_schema(app)
@@ -123,13 +181,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/docs", include_in_schema=False)
     def docs() -> HTMLResponse:
-        return get_swagger_ui_html(
-            openapi_url=app.openapi_url or "/openapi.json", title="ChangeCal API",
-            swagger_js_url=f"{DOCS_ASSETS}/swagger-ui-bundle.js",
-            swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
-            swagger_favicon_url=f"{DOCS_ASSETS}/favicon.png")
+        return HTMLResponse(docs_html)  # the page whose inline script the policy allows
 
-    index = settings.frontend_dir / "index.html"
     if index.is_file():
         app.mount("/", StaticFiles(directory=settings.frontend_dir, html=True), name="frontend")
     else:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -11,7 +11,7 @@ from sqlalchemy import Double, case, delete, func, literal, select, update
 from sqlalchemy.orm import Session
 
 from changecal import models as m
-from changecal.errors import NotFound
+from changecal.errors import Gone, NotFound
 from changecal.method import SOURCE_WEIGHTS
 
 
@@ -25,15 +25,65 @@ def get_mapping(
         stmt = stmt.with_for_update()
     row = session.scalars(stmt).one_or_none()
     if row is None:
+        deleted_at = None if include_deleted else session.scalar(
+            select(m.Mapping.deleted_at).where(m.Mapping.id == mapping_id))
+        if deleted_at is not None:
+            at = deleted_at.replace(tzinfo=UTC) if deleted_at.tzinfo is None else deleted_at
+            raise Gone(f"mapping {mapping_id} was deleted at {at.isoformat()}; its history "
+                       "stays readable (tuples, loops, attempts, events)", field="mapping_id",
+                       extra={"deleted_at": at.isoformat()})
         raise NotFound(f"mapping {mapping_id} does not exist", field="mapping_id")
     return row
 
 
-def list_mappings(session: Session, *, include_deleted: bool = False) -> Sequence[m.Mapping]:
+def running_loops(session: Session, *, mapping_id: int) -> Sequence[m.CorrectiveLoop]:
+    return session.scalars(select(m.CorrectiveLoop).where(
+        m.CorrectiveLoop.mapping_id == mapping_id, m.CorrectiveLoop.status == "running")
+        .order_by(m.CorrectiveLoop.id).with_for_update()).all()
+
+
+def stale_attempts(session: Session, *, before: datetime, limit: int = 1000
+                   ) -> Sequence[m.Attempt]:
+    """Attempts not ended whose last step was before ``before``, oldest first."""
+    return session.scalars(select(m.Attempt).where(
+        m.Attempt.updated_at < before,
+        m.Attempt.state.not_in(("learned", "rejected", "cancelled")))
+        .order_by(m.Attempt.updated_at, m.Attempt.id).limit(limit).with_for_update()).all()
+
+
+def open_attempts(session: Session, *, mapping_id: int) -> Sequence[m.Attempt]:
+    """The attempts of a mapping that have not ended (learned, rejected, cancelled)."""
+    return session.scalars(select(m.Attempt).where(
+        m.Attempt.mapping_id == mapping_id,
+        m.Attempt.state.not_in(("learned", "rejected", "cancelled")))
+        .order_by(m.Attempt.id).with_for_update()).all()
+
+
+def list_mappings(session: Session, *, include_deleted: bool = False, name: str | None = None,
+                  cell: str | None = None, limit: int | None = None,
+                  offset: int = 0) -> Sequence[m.Mapping]:
+    """Mappings by id; ``name`` and ``cell`` match exactly (as stored)."""
     stmt = select(m.Mapping).order_by(m.Mapping.id)
     if not include_deleted:
         stmt = stmt.where(m.Mapping.deleted_at.is_(None))
-    return session.scalars(stmt).all()
+    if name is not None:
+        stmt = stmt.where(m.Mapping.name == name)
+    if cell is not None:
+        stmt = stmt.where(m.Mapping.cell == cell)
+    return session.scalars(stmt.limit(limit).offset(offset)).all()
+
+
+def mapping_names(session: Session, *, except_id: int | None = None
+                  ) -> tuple[list[str], list[str], list[str]]:
+    """The names, cells and task frames in use by mappings that are not deleted (``except_id``
+    left out), and the cells of tracked sensors: what a new name must not look like."""
+    stmt = select(m.Mapping.name, m.Mapping.cell, m.Mapping.task_frame).where(
+        m.Mapping.deleted_at.is_(None))
+    if except_id is not None:
+        stmt = stmt.where(m.Mapping.id != except_id)
+    rows = session.execute(stmt).all()
+    cells = {r.cell for r in rows} | set(session.scalars(select(m.Sensor.cell).distinct()))
+    return ([r.name for r in rows], sorted(cells), sorted({r.task_frame for r in rows}))
 
 
 def mapping_name_taken(session: Session, *, name: str, except_id: int | None = None) -> bool:
@@ -113,11 +163,11 @@ def get_drift_episode(session: Session, *, episode_id: int) -> m.DriftEpisode:
     return row
 
 
-def list_drift_episodes(session: Session, *, mapping_id: int, limit: int = 100
+def list_drift_episodes(session: Session, *, mapping_id: int, limit: int = 100, offset: int = 0
                         ) -> Sequence[m.DriftEpisode]:
     return session.scalars(
         select(m.DriftEpisode).where(m.DriftEpisode.mapping_id == mapping_id)
-        .order_by(m.DriftEpisode.id.desc()).limit(limit)
+        .order_by(m.DriftEpisode.id.desc()).limit(limit).offset(offset)
     ).all()
 
 
@@ -218,9 +268,11 @@ def get_reference(session: Session, *, reference_id: int) -> m.Reference | None:
     return session.get(m.Reference, reference_id)
 
 
-def list_references(session: Session, *, mapping_id: int) -> Sequence[m.Reference]:
+def list_references(session: Session, *, mapping_id: int, limit: int | None = None,
+                    offset: int = 0) -> Sequence[m.Reference]:
     return session.scalars(
         select(m.Reference).where(m.Reference.mapping_id == mapping_id).order_by(m.Reference.id)
+        .limit(limit).offset(offset)
     ).all()
 
 
@@ -333,11 +385,13 @@ def list_tuples(
     return session.scalars(stmt).all()
 
 
-def pending_steps(session: Session, *, mapping_id: int | None) -> Sequence[m.GuidanceStep]:
+def pending_steps(session: Session, *, mapping_id: int | None, limit: int | None = None,
+                  offset: int = 0) -> Sequence[m.GuidanceStep]:
     stmt = select(m.GuidanceStep).where(m.GuidanceStep.status == "pending")
     if mapping_id is not None:
         stmt = stmt.where(m.GuidanceStep.mapping_id == mapping_id)
-    return session.scalars(stmt.order_by(m.GuidanceStep.id)).all()
+    stmt = stmt.order_by(m.GuidanceStep.id).offset(offset)
+    return session.scalars(stmt if limit is None else stmt.limit(limit)).all()
 
 
 def finished_attempt_outcomes(
@@ -392,8 +446,11 @@ def list_events(
     kind: str | None = None,
     limit: int,
     newest_first: bool = False,
+    tokens: bool = False,
 ) -> Sequence[m.Event]:
     stmt = select(m.Event).where(m.Event.id > after_id)
+    if not tokens:
+        stmt = stmt.where(m.Event.subject != "token")
     if mapping_id is not None:
         stmt = stmt.where(m.Event.mapping_id == mapping_id)
     if kind is not None:
@@ -424,8 +481,14 @@ def find_token(session: Session, *, token_hash: str) -> m.ApiToken | None:
     ).one_or_none()
 
 
-def list_tokens(session: Session) -> Sequence[m.ApiToken]:
-    return session.scalars(select(m.ApiToken).order_by(m.ApiToken.id)).all()
+def list_tokens(session: Session, *, limit: int | None = None,
+                offset: int = 0) -> Sequence[m.ApiToken]:
+    return session.scalars(select(m.ApiToken).order_by(m.ApiToken.id)
+                           .limit(limit).offset(offset)).all()
+
+
+def active_token_names(session: Session) -> list[str]:
+    return list(session.scalars(select(m.ApiToken.name).where(m.ApiToken.revoked_at.is_(None))))
 
 
 def count_active_tokens(session: Session) -> int:

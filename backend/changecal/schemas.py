@@ -27,6 +27,7 @@ from pydantic import (
     field_validator,
 )
 
+from changecal import names
 from changecal.method import ESTIMATOR_KINDS, ExpressionError, Guidance, parse_expression
 from changecal.method.readings import MAX_READINGS  # readings of one channel in one request
 
@@ -34,23 +35,32 @@ MAX_ABS = 1e12  # readings, positions and signals beyond this are not sensor val
 
 Number = Annotated[float, Strict(), AllowInfNan(False), Field(ge=-MAX_ABS, le=MAX_ABS)]
 Bool = Annotated[bool, Strict()]
-# The pattern, checked on the text as sent, refuses control characters and blank names (so
-# the schema says it too); surrounding spaces are then removed.
+# A user-given name (changecal.names): control and bidirectional control characters and names
+# without a visible character are refused, with a message saying which character (the schema's
+# pattern says the same); surrounding spaces are removed and the name is stored in NFC.
 Name = Annotated[
     str,
-    StringConstraints(min_length=1, max_length=200,
-                      pattern=r"^[^\x00-\x1f\x7f]*[^\s\x00-\x1f\x7f][^\x00-\x1f\x7f]*$"),
-    AfterValidator(str.strip),
+    StringConstraints(min_length=1, max_length=names.MAX_LENGTH),
+    AfterValidator(names.clean),
+    Field(json_schema_extra={"pattern": names.NAME_PATTERN}),
 ]
 Text = Annotated[str, StringConstraints(max_length=2000)]
 Channel = Annotated[str, StringConstraints(min_length=1, max_length=64)]
 #: A cell's name: like every name (1-200 characters, no control characters, not blank), and
 #: without "/" (it is a segment of /cells/{cell}/...).
-CELL_PATTERN = r"^[^\x00-\x1f\x7f/]*[^\s\x00-\x1f\x7f/][^\x00-\x1f\x7f/]*$"
+CELL_PATTERN = names.pattern("/")
+
+
+def clean_cell(value: str) -> str:
+    """A cell's name as stored (and as the path /cells/{cell}/... is read)."""
+    return names.clean(value, also_refused="/")
+
+
 CellName = Annotated[
     str,
-    StringConstraints(min_length=1, max_length=200, pattern=CELL_PATTERN),
-    AfterValidator(str.strip),
+    StringConstraints(min_length=1, max_length=names.MAX_LENGTH),
+    AfterValidator(clean_cell),
+    Field(json_schema_extra={"pattern": CELL_PATTERN}),
     Field(description="The cell whose physical sensors the signal's channels name (e.g. "
           "`cell-3`): a sensor's tracked offset applies to every mapping of its cell that "
           "reads it, and to no other. No \"/\"."),
@@ -104,14 +114,33 @@ Readings = Annotated[
 _ISO_DATETIME = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}")
 
 
+# "+02:00" in a query string that was not percent-encoded arrives as " 02:00"
+_PLUS_AS_SPACE = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)? \d{2}(:?\d{2})?$")
+
+
 def _iso_datetime(v: Any) -> Any:
     """Only an ISO 8601 date-time, as the schema says (pydantic would take 0.5 as a timestamp)."""
-    if isinstance(v, str) and not _ISO_DATETIME.match(v):
-        raise ValueError("must be an ISO 8601 date-time, e.g. 2024-05-01T12:00:00Z")
+    if isinstance(v, str):
+        if not _ISO_DATETIME.match(v):
+            raise ValueError("must be an ISO 8601 date-time, e.g. 2024-05-01T12:00:00Z")
+        if _PLUS_AS_SPACE.match(v):
+            raise ValueError(f"'{v}': the '+' of the time zone arrived as a space; in a query "
+                             "string send it as %2B (2024-05-01T12:00:00%2B02:00), or use Z "
+                             "for UTC")
     return v
 
 
-IsoDateTime = Annotated[datetime, BeforeValidator(_iso_datetime)]
+def _with_zone(v: datetime) -> datetime:
+    """A date-time names its time zone (RFC 3339, as the schema's format says): without one it
+    could be any of 26 hours, and the service will not guess."""
+    if v.tzinfo is None or v.utcoffset() is None:
+        raise ValueError("must name its time zone: end it with Z (UTC) or an offset such as "
+                         "+02:00, e.g. 2024-05-01T12:00:00Z")
+    return v
+
+
+#: A date-time of a query or a body: ISO 8601 with a time zone (Z or ±hh:mm), else a 422.
+IsoDateTime = Annotated[datetime, BeforeValidator(_iso_datetime), AfterValidator(_with_zone)]
 
 
 class Coordinate(StrEnum):
@@ -482,7 +511,28 @@ class ReadingsIn(Strict_):
     readings: Readings
 
 
-class ReadingsAdvice(BaseModel):
+class LoopReadingsIn(Strict_):
+    """The readings taken after making one move of a corrective loop."""
+
+    readings: Readings
+    after_move: Annotated[int, Field(
+        ge=1, le=10_000,
+        description="The number of the move these readings were taken after: the loop's "
+                    "`move_number` in the answer that gave the move (1 after the first move). "
+                    "A reading for a move the loop has moved past (a second post of one reading, "
+                    "or a lost answer retried without an Idempotency-Key) is a 409, so that one "
+                    "robot move is never counted twice.")]
+
+
+class IgnoredChannels(BaseModel):
+    ignored_channels: list[str] = Field(
+        default_factory=list,
+        description="Channels in the request's readings that this mapping does not read: "
+                    "ignored (so one readings dict of the cell can go to every mapping). Set in "
+                    "the answer to the request that sent them.")
+
+
+class ReadingsAdvice(IgnoredChannels):
     readings_used: int = Field(description="Readings per channel the estimate combined (the "
                                "fewest of any channel).")
     readings_advised: int = Field(description="Readings per channel that make the noise "
@@ -675,14 +725,33 @@ class ReasonIn(Strict_):
     reason: Annotated[str, StringConstraints(strip_whitespace=True, max_length=2000)] = ""
 
 
+#: Which way a corrective loop's move goes (method/loop.py, paper §4.1): ``move`` is the relative
+#: change of the coordinate the robot applies, Δ = c_{k+1} − c_k, with the correction c defined
+#: by what the signal then reads.
+LOOP_MOVE_DESCRIPTION = (
+    "A relative move, in the mapping's unit along its coordinate: the change Δ = c_{k+1} − "
+    "c_k of the correction c that the robot applies, from where it stands, not a position. "
+    "Sign: after the cumulative correction c the signal reads "
+    "f(x* − c), x* being the part's displacement from the reference (the x of the tuples) when "
+    "the loop began; a move of +Δ takes Δ out of that displacement, so a part displaced by +5 "
+    "gets moves that add up to +5. A robot that carries the part back towards the reference "
+    "pose (the paper's gripped rod) therefore moves the part by −Δ along the coordinate; one "
+    "that moves its tool or sensors to meet the part moves them by +Δ.")
+LOOP_CORRECTION_DESCRIPTION = (
+    "The cumulative correction c (the sum of the moves, same sign as `move`); once aligned it "
+    "is the part's displacement x* from the reference as the loop measured it.")
+
+
 class LoopStepPublic(BaseModel):
     k: int
-    correction: float
+    correction: float = Field(description="The cumulative correction c_k at which this "
+                              "reading was taken (0 for the first). " + LOOP_CORRECTION_DESCRIPTION)
     reading: float
     readings: dict[str, float]
     readings_used: int = Field(default=1, description="Readings per channel combined (the "
                                "fewest of any channel).")
-    move: float | None
+    move: float | None = Field(description="The move answered after this reading (null: the "
+                               "loop ended here). " + LOOP_MOVE_DESCRIPTION)
     method: str | None
     at: datetime
 
@@ -710,7 +779,7 @@ class LoopUnwinding(BaseModel):
     message: str
 
 
-class LoopPublic(AppliedOffsets):
+class LoopPublic(IgnoredChannels, AppliedOffsets):
     """A corrective loop; its readings are corrected by the sensor offsets as they stood when
     it started (``offsets``), so that every step sees one signal."""
 
@@ -719,8 +788,14 @@ class LoopPublic(AppliedOffsets):
     status: str
     reason: str | None
     message: str | None
-    move: float | None = Field(description="The relative move to make now; null when done.")
-    correction: float = Field(description="Cumulative correction applied once `move` is made.")
+    move: float | None = Field(description="The relative move to make now; null when done. "
+                               + LOOP_MOVE_DESCRIPTION)
+    move_number: int | None = Field(
+        default=None, description="The number of `move` (1 for the first): send it back as "
+                                  "`after_move` with the readings taken after making it; null "
+                                  "when done.")
+    correction: float = Field(description="Cumulative correction applied once `move` is made. "
+                              + LOOP_CORRECTION_DESCRIPTION)
     moves: int
     steps: list[LoopStepPublic]
     tuples_learned: int

@@ -30,8 +30,8 @@ Case 2, the robot's motion alters the signal (the corrective loop of §4.1)::
 
     with cc.corrective_loop("Rotation", read_sensors()) as loop:
         for move in loop:                           # relative moves, until aligned
-            robot.rotate_z_by(move)
-            loop.observe(read_sensors())
+            robot.rotate_z_by(move)                 # the tool turns to meet the part (a
+            loop.observe(read_sensors())            # part the robot carries turns by -move)
     print(loop.result)                              # aligned, moves, tuples learned, reason
 
 A read-only estimate, without recording an attempt: ``cc.get_correction("Distance", readings)``.
@@ -72,6 +72,7 @@ import numbers
 import random
 import threading
 import time
+import unicodedata
 import uuid
 from collections.abc import Iterable, Iterator
 from collections.abc import Mapping as _MappingABC
@@ -110,6 +111,7 @@ __all__ = [
     "ChangeCalError",
     "FieldError",
     "NotFoundError",
+    "GoneError",
     "ConflictError",
     "ValidationError",
     "AuthError",
@@ -119,6 +121,8 @@ __all__ = [
 ]
 
 API_PREFIX = "/api/v1"
+#: Mappings per request when the SDK lists them (the largest page the service answers).
+MAPPINGS_PAGE = 1000
 USER_AGENT = "changecal-sdk/0.1"
 RETRY_STATUSES = frozenset({502, 503, 504})
 
@@ -173,6 +177,13 @@ class NotFoundError(ChangeCalError):
     """404: no mapping, attempt, loop or tuple with that id (or name)."""
 
 
+class GoneError(NotFoundError):
+    """410: the mapping was deleted (``deleted_at``, ISO 8601, says when); a
+    :class:`NotFoundError` too, so code that handles a missing mapping handles this."""
+
+    deleted_at: str | None = None
+
+
 class ConflictError(ChangeCalError):
     """409: the step does not fit the current state (e.g. a check for a finished attempt)."""
 
@@ -198,7 +209,7 @@ class WaitTimeout(ChangeCalError, TimeoutError):
 
 
 _BY_STATUS: dict[int, type[ChangeCalError]] = {
-    401: AuthError, 403: AuthError, 404: NotFoundError, 409: ConflictError,
+    401: AuthError, 403: AuthError, 404: NotFoundError, 409: ConflictError, 410: GoneError,
     422: ValidationError, 502: UnavailableError, 503: UnavailableError, 504: UnavailableError,
 }
 
@@ -222,8 +233,11 @@ def _error_from(response: httpx.Response) -> ChangeCalError:
     elif response.text:
         detail = response.text[:500]
     cls = _BY_STATUS.get(response.status_code, ChangeCalError)
-    return cls(detail, status=response.status_code, errors=errors,
-               method=response.request.method, url=str(response.request.url))
+    exc = cls(detail, status=response.status_code, errors=errors,
+              method=response.request.method, url=str(response.request.url))
+    if isinstance(exc, GoneError) and isinstance(body, dict):
+        exc.deleted_at = body.get("deleted_at")
+    return exc
 
 
 # ---------------------------------------------------------------------------- results
@@ -501,6 +515,7 @@ class LoopInfo:
     tuples_learned: int
     reason: str | None = None
     message: str | None = None
+    move_number: int | None = None
     reference_id: int | None = None
     offsets: dict[str, float] = field(default_factory=dict)
     offset_s: float = 0.0
@@ -921,9 +936,13 @@ class CorrectiveLoop:
             yield move
 
     def observe(self, readings: Readings) -> LoopInfo:
-        """The readings after the last move; the service answers the next move, or the end."""
+        """The readings after the last move; the service answers the next move, or the end.
+
+        The readings name the move they follow (``after_move``), so a second call for one move
+        is a :class:`ConflictError` instead of a second step of the loop."""
         data = self._client._request("POST", f"/loops/{self.id}/readings",
-                                     json={"readings": _readings(readings)})
+                                     json={"readings": _readings(readings),
+                                           "after_move": self._info.moves + 1})
         self._info = LoopInfo.from_json(data)
         self._observed = True
         return self._info
@@ -1105,11 +1124,16 @@ class ChangeCal:
         return self._resolve(mapping).id
 
     def _resolve(self, name: str) -> Mapping:
-        found = [m for m in self.mappings() if m.name == name]
+        # as the service stores names: without surrounding spaces, in Unicode NFC
+        wanted = unicodedata.normalize("NFC", name.strip())
+        data = self._request("GET", "/mappings", params={"name": wanted})
+        found = [Mapping.from_json(d) for d in data if d["name"] == wanted]
         if not found:
             raise NotFoundError(f"no mapping named '{name}'", status=None,
                                 errors=[FieldError("name", "unknown mapping")])
-        return found[0]
+        with self._lock:
+            self._ids[name] = found[0].id
+        return self._remember(found[0])
 
     def _remember(self, mapping: Mapping) -> Mapping:
         with self._lock:
@@ -1133,8 +1157,21 @@ class ChangeCal:
                 raise
             return call(fresh)
 
-    def mappings(self, *, include_deleted: bool = False) -> list[Mapping]:
-        data = self._request("GET", "/mappings", params={"include_deleted": include_deleted})
+    def mappings(self, *, include_deleted: bool = False, cell: str | None = None
+                 ) -> list[Mapping]:
+        """Every mapping (of ``cell``, if given), by id: fetched a page at a time."""
+        data: list[dict[str, Any]] = []
+        seen: set[int] = set()
+        while True:
+            page = self._request("GET", "/mappings", params={
+                "include_deleted": include_deleted, "cell": cell, "limit": MAPPINGS_PAGE,
+                "offset": len(data)})
+            fresh = [d for d in page if d["id"] not in seen]
+            data.extend(fresh)
+            seen.update(d["id"] for d in fresh)
+            # a short page is the last; a service without paging answers all of them at once
+            if len(page) != MAPPINGS_PAGE or len(fresh) < len(page):
+                break
         out = [Mapping.from_json(d) for d in data]
         with self._lock:
             for m in out:

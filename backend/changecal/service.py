@@ -26,7 +26,7 @@ from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 from sqlalchemy.orm.exc import StaleDataError
 
-from changecal import method
+from changecal import method, names
 from changecal import models as m
 from changecal import repository as repo
 from changecal import schemas as sc
@@ -431,13 +431,19 @@ class CalibrationService:
     def _combined(self, mapping: m.Mapping, readings: dict[str, Any],
                   field: str = "readings") -> tuple[mr.CombinedReadings, float]:
         """Each channel's readings (one number or a list) combined robustly, and the raw
-        signal of the combined values. Missing or unknown channels are a 422 naming them."""
+        signal of the combined values. A missing channel is a 422 naming it; channels the
+        signal does not read are left out (``combined.ignored``), so that one readings dict of
+        a cell can go to every mapping."""
         expr = _expression(mapping.signal)
+        read = set(expr.channels)
+        ignored = tuple(sorted(k for k in readings if k not in read))
+        readings = {k: v for k, v in readings.items() if k in read}
         self._signal(mapping, {k: 0.0 for k in readings}, field)   # channel names first
         try:
             combined = mr.combine_readings(readings, dict(expr.terms))
         except ValueError as exc:
             raise Invalid(str(exc), field=field) from None
+        combined = replace(combined, ignored=ignored)
         return combined, self._signal(mapping, combined.values, field)
 
     @staticmethod
@@ -920,11 +926,13 @@ class CalibrationService:
                       if ep.status == "open" and ep.proposal is not None else None),
         )
 
-    def list_drift_episodes(self, mapping_id: int) -> list[sc.DriftEpisodePublic]:
+    def list_drift_episodes(self, mapping_id: int, *, limit: int = 100,
+                            offset: int = 0) -> list[sc.DriftEpisodePublic]:
         def work(session: Session) -> list[sc.DriftEpisodePublic]:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
             return [self._episode_public(ep, mapping.unit)
-                    for ep in repo.list_drift_episodes(session, mapping_id=mapping.id)]
+                    for ep in repo.list_drift_episodes(session, mapping_id=mapping.id,
+                                                       limit=limit, offset=offset)]
 
         return self._read(work)
 
@@ -1078,6 +1086,8 @@ class CalibrationService:
         def work(session: Session, now: datetime) -> sc.MappingPublic:
             if repo.mapping_name_taken(session, name=body.name):
                 raise Conflict(f"a mapping named '{body.name}' exists already", field="name")
+            self._refuse_lookalikes(session, name=body.name, cell=body.cell,
+                                    task_frame=body.task_frame)
             data = body.model_dump()
             data["unit"] = data["unit"] or body.coordinate.default_unit
             if body.tolerance is None:
@@ -1097,9 +1107,33 @@ class CalibrationService:
     def _config_json(self, row: m.Mapping) -> dict[str, Any]:
         return self._config(row)  # every field is a JSON primitive already
 
-    def list_mappings(self, *, include_deleted: bool = False) -> list[sc.MappingPublic]:
+    @staticmethod
+    def _refuse_lookalikes(session: Session, *, except_id: int | None = None,
+                           **given: str | None) -> None:
+        """409 for a mapping name, cell or task frame that reads as one in use but is spelt
+        otherwise (``names.key``): it would be taken for the other one."""
+        in_use = dict(zip(("name", "cell", "task_frame"),
+                          repo.mapping_names(session, except_id=except_id), strict=True))
+        kinds = {"name": "mapping", "cell": "cell", "task_frame": "task frame"}
+        for field, value in given.items():
+            other = names.lookalike(value, in_use[field]) if value is not None else None
+            if other is not None:
+                raise Conflict(
+                    f"{field} '{value}' looks like the existing {kinds[field]} '{other}': names "
+                    "that differ only in case, width or compatibility forms, invisible "
+                    f"characters or spacing are taken for one another; use '{other}' itself "
+                    "or a name that reads differently", field=field)
+
+    def list_mappings(self, *, include_deleted: bool = False, name: str | None = None,
+                      cell: str | None = None, limit: int | None = None,
+                      offset: int = 0) -> list[sc.MappingPublic]:
         return self._read(lambda s: self._mapping_public(
-            s, repo.list_mappings(s, include_deleted=include_deleted)))
+            s, repo.list_mappings(s, include_deleted=include_deleted, name=name, cell=cell,
+                                  limit=limit, offset=offset)))
+
+    def require_mapping(self, mapping_id: int) -> None:
+        """A NotFound unless the mapping exists (deleted ones included: history)."""
+        self._read(lambda s: repo.get_mapping(s, mapping_id=mapping_id, include_deleted=True))
 
     def get_mapping(self, mapping_id: int) -> sc.MappingPublic:
         return self._read(lambda s: self._mapping_public(
@@ -1114,6 +1148,8 @@ class CalibrationService:
             if "name" in changes and repo.mapping_name_taken(session, name=changes["name"],
                                                              except_id=row.id):
                 raise Conflict(f"a mapping named '{changes['name']}' exists already", field="name")
+            self._refuse_lookalikes(session, except_id=row.id, name=changes.get("name"),
+                                    cell=changes.get("cell"), task_frame=changes.get("task_frame"))
             self._check_range(changes.get("range_lo", row.range_lo),
                               changes.get("range_hi", row.range_hi))
             if "signal" in changes and changes["signal"] != row.signal and row.reference_id:
@@ -1143,11 +1179,21 @@ class CalibrationService:
                 self._moved_cell(session, row, before["cell"], now=now, actor=actor)
             after = self._config_json(row)
             diff = {k: {"from": before[k], "to": after[k]} for k in after if before[k] != after[k]}
+            ended: dict[str, list[int]] = {}
+            pinned = [k for k in ("signal", "cell") if k in diff]
+            if pinned:
+                # what running loops and open attempts read their signal through has changed
+                ended = self._end_open_work(
+                    session, mapping=row, reason=f"{pinned[0]}_changed", at=now, actor=actor,
+                    message=f"the mapping's {' and '.join(pinned)} changed while this was open "
+                            f"({pinned[0]}: {diff[pinned[0]]['from']!r} → "
+                            f"{diff[pinned[0]]['to']!r}); start again")
             if diff:
                 repo.bump_revision(session, mapping=row, at=now)
                 session.add(m.MappingVersion(mapping_id=row.id, at=now, config=after))
                 self._event(session, at=now, actor=actor, kind="mapping.updated",
-                            mapping_id=row.id, subject="mapping", subject_id=row.id, changes=diff)
+                            mapping_id=row.id, subject="mapping", subject_id=row.id, changes=diff,
+                            **ended)
             return self._mapping_public(session, [row])[0]
 
         return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
@@ -1168,14 +1214,79 @@ class CalibrationService:
                     subject="reference", subject_id=ref.id, position=ref.position,
                     s_ref=ref.s_ref, offsets=ref.offsets, moved_from_cell=old_cell)
 
+    def _end_open_work(self, session: Session, *, mapping: m.Mapping, reason: str,
+                       message: str, at: datetime, actor: str) -> dict[str, list[int]]:
+        """End the mapping's running corrective loops and open attempts, because what they
+        started with no longer holds (the signal changed, the mapping was deleted): a loop would
+        combine another signal with its pinned reference, an attempt would learn a tuple in the
+        old signal's terms. Their guidance steps leave the queue. Returns the ids ended."""
+        loops = repo.running_loops(session, mapping_id=mapping.id)
+        for lp in loops:
+            state = method.abort(method.LoopState.from_dict(lp.state), reason=reason)
+            lp.state = state.to_dict()
+            lp.status, lp.reason, lp.message = state.status, state.reason, message
+            lp.next_move = None
+            lp.updated_at = lp.finished_at = at
+            self._event(session, at=at, actor=actor, kind="loop.aborted", mapping_id=mapping.id,
+                        subject="loop", subject_id=lp.id, reason=reason, message=message)
+        attempts = repo.open_attempts(session, mapping_id=mapping.id)
+        for att in attempts:
+            self._cancel_open_attempt(session, mapping=mapping, row=att, message=message, at=at,
+                                      actor=actor)
+        return {"loops_ended": [lp.id for lp in loops],
+                "attempts_cancelled": [att.id for att in attempts]}
+
+    def _cancel_open_attempt(self, session: Session, *, mapping: m.Mapping, row: m.Attempt,
+                             message: str, at: datetime, actor: str, **event_data: Any) -> None:
+        before = self._pure_attempt(row)
+        after = method.cancel(before, message)
+        for st in row.steps:
+            if st.status == "pending":
+                st.answer, st.answered_by = "cancelled", actor
+        row.state, row.reason = after.state, after.reason
+        row.updated_at = row.finished_at = at
+        self._open_steps(session, mapping=mapping, row=row, pure=after, at=at)
+        self._event(session, at=at, actor=actor, kind="attempt.cancelled", mapping_id=mapping.id,
+                    subject="attempt", subject_id=row.id, state_from=before.state,
+                    state_to=after.state, reason=message, **event_data)
+
+    def expire_attempts(self, *, now: datetime | None = None) -> list[int]:
+        """Cancel the attempts that have waited longer than ``attempt_timeout_hours`` since
+        their last step (a controller that crashed, a step nobody answers): they leave the
+        guidance queue. Returns the ids cancelled. The service runs this every minute."""
+        hours = self.settings.attempt_timeout_hours
+
+        def work(session: Session, at: datetime) -> list[int]:
+            at = now or at
+            rows = repo.stale_attempts(session, before=at - timedelta(hours=hours))
+            mappings: dict[int, m.Mapping] = {}
+            for row in rows:
+                mapping = mappings.get(row.mapping_id) or repo.get_mapping(
+                    session, mapping_id=row.mapping_id, include_deleted=True)
+                mappings[row.mapping_id] = mapping
+                self._cancel_open_attempt(
+                    session, mapping=mapping, row=row, at=at, actor="changecal",
+                    message=f"timed out: no step for {hours:g} h (attempt_timeout_hours)",
+                    timed_out=True)
+            return [row.id for row in rows]
+
+        with _unavailable_on_db_error(), self.db.write() as session:
+            ids = work(session, utcnow())
+        if ids:
+            self.notifier.notify()
+        return ids
+
     def delete_mapping(self, mapping_id: int, *, actor: str,
                        idem: IdempotencyKey | None = None) -> sc.MappingPublic:
         def work(session: Session, now: datetime) -> sc.MappingPublic:
             row = repo.get_mapping(session, mapping_id=mapping_id, for_update=True)
+            ended = self._end_open_work(
+                session, mapping=row, reason="mapping_deleted", at=now, actor=actor,
+                message=f"the mapping '{row.name}' was deleted while this was open")
             row.deleted_at = now
             repo.bump_revision(session, mapping=row, at=now)
             self._event(session, at=now, actor=actor, kind="mapping.deleted", mapping_id=row.id,
-                        subject="mapping", subject_id=row.id, name=row.name)
+                        subject="mapping", subject_id=row.id, name=row.name, **ended)
             return self._mapping_public(session, [row])[0]
 
         return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
@@ -1206,11 +1317,13 @@ class CalibrationService:
 
         return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
 
-    def list_references(self, mapping_id: int) -> list[sc.ReferencePublic]:
+    def list_references(self, mapping_id: int, *, limit: int | None = None,
+                        offset: int = 0) -> list[sc.ReferencePublic]:
         def work(session: Session) -> list[sc.ReferencePublic]:
             repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
             return [sc.ReferencePublic.model_validate(r, from_attributes=True)
-                    for r in repo.list_references(session, mapping_id=mapping_id)]
+                    for r in repo.list_references(session, mapping_id=mapping_id, limit=limit,
+                                                  offset=offset)]
 
         return self._read(work)
 
@@ -1234,7 +1347,7 @@ class CalibrationService:
             estimator=fn.kind, tuples_used=fn.n_tuples,
             revision=mapping.revision, tolerance=mapping.tolerance,
             readings_used=combined.used, readings_advised=advice.advised, advice=advice.message,
-            **applied.public(),
+            ignored_channels=list(combined.ignored), **applied.public(),
         ), combined
 
     def estimate(self, mapping_id: int, readings: dict[str, Any]) -> sc.EstimatePublic:
@@ -1303,7 +1416,8 @@ class CalibrationService:
             self._learn_noise(session, mapping, combined, at=now)
             session.flush()
             session.refresh(row)
-            return self._attempt_public(session, row)
+            return self._attempt_public(session, row).model_copy(
+                update={"ignored_channels": list(combined.ignored)})
 
         return self._write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
 
@@ -1458,10 +1572,11 @@ class CalibrationService:
             action=lambda _m, _r, a, _p: method.cancel(a, reason or "cancelled by the controller"),
             answer="cancelled", reason=reason)
 
-    def pending_steps(self, mapping_id: int | None) -> list[sc.GuidanceStepPublic]:
+    def pending_steps(self, mapping_id: int | None, *, limit: int | None = None,
+                      offset: int = 0) -> list[sc.GuidanceStepPublic]:
         return self._read(lambda s: [
             sc.GuidanceStepPublic.model_validate(st, from_attributes=True)
-            for st in repo.pending_steps(s, mapping_id=mapping_id)])
+            for st in repo.pending_steps(s, mapping_id=mapping_id, limit=limit, offset=offset)])
 
     # ------------------------------------------------------------------ corrective loops (Case 2)
 
@@ -1481,7 +1596,9 @@ class CalibrationService:
         applied = sum(st.move or 0.0 for st in row.steps)
         return sc.LoopPublic(
             id=row.id, mapping_id=row.mapping_id, status=row.status, reason=row.reason,
-            message=row.message, move=row.next_move, correction=applied, moves=row.moves,
+            message=row.message, move=row.next_move,
+            move_number=row.moves + 1 if row.next_move is not None else None,
+            correction=applied, moves=row.moves,
             steps=[sc.LoopStepPublic.model_validate(st, from_attributes=True) for st in row.steps],
             tuples_learned=learned,
             unwinding=(sc.LoopUnwinding.model_validate(row.unwinding)
@@ -1577,12 +1694,13 @@ class CalibrationService:
             self._learn_noise(session, mapping, combined, at=now)
             session.flush()
             session.refresh(row)
-            return self._loop_public(session, row)
+            return self._loop_public(session, row).model_copy(
+                update={"ignored_channels": list(combined.ignored)})
 
         return self._write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
 
-    def observe_loop(self, loop_id: int, raw_readings: dict[str, Any], *, actor: str,
-                     idem: IdempotencyKey | None = None) -> sc.LoopPublic:
+    def observe_loop(self, loop_id: int, raw_readings: dict[str, Any], *, after_move: int,
+                     actor: str, idem: IdempotencyKey | None = None) -> sc.LoopPublic:
         self._warm(loop_id=loop_id)
 
         def work(session: Session, now: datetime) -> sc.LoopPublic:
@@ -1591,6 +1709,16 @@ class CalibrationService:
             if row.status != method.LoopStatus.RUNNING:
                 raise Conflict(f"corrective loop {row.id} has ended ({row.status}: {row.reason}); "
                                "start a new loop")
+            if after_move != row.moves + 1:
+                raise Conflict(
+                    f"these readings follow move {after_move}, but corrective loop {row.id} has "
+                    f"answered move {row.moves} already and waits for the readings after move "
+                    f"{row.moves + 1}: another post answered move {after_move} (send each "
+                    "reading once, or retry with the same Idempotency-Key)"
+                    if after_move <= row.moves else
+                    f"these readings follow move {after_move}, but corrective loop {row.id} has "
+                    f"given only {row.moves + 1} moves: send the readings after move "
+                    f"{row.moves + 1}", field="after_move")
             ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
             s_ref = ref.s_ref if ref else 0.0
             combined, s_raw = self._combined(mapping, raw_readings)
@@ -1613,7 +1741,8 @@ class CalibrationService:
                 self._learn_noise(session, mapping, combined, at=now)
             session.flush()
             session.refresh(row)
-            return self._loop_public(session, row)
+            return self._loop_public(session, row).model_copy(
+                update={"ignored_channels": list(combined.ignored)})
 
         return self._write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
 
@@ -1799,12 +1928,14 @@ class CalibrationService:
     # ------------------------------------------------------------------ history
 
     def events(self, *, mapping_id: int | None, after_id: int, kind: str | None, limit: int,
-               newest_first: bool = False) -> list[sc.EventPublic]:
+               newest_first: bool = False, tokens: bool = False) -> list[sc.EventPublic]:
+        """The event log; ``tokens``: with the API tokens' events (names, roles: admins')."""
         def work(session: Session) -> list[sc.EventPublic]:
             if mapping_id is not None:
                 repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
             rows = repo.list_events(session, mapping_id=mapping_id, after_id=after_id,
-                                    kind=kind, limit=limit, newest_first=newest_first)
+                                    kind=kind, limit=limit, newest_first=newest_first,
+                                    tokens=tokens)
             return [sc.EventPublic.model_validate(r, from_attributes=True) for r in rows]
 
         return self._read(work)
@@ -1855,6 +1986,12 @@ class CalibrationService:
         plain = "cc_" + secrets.token_urlsafe(32)
 
         def work(session: Session, now: datetime) -> sc.TokenCreated:
+            other = names.lookalike(body.name, repo.active_token_names(session))
+            if other is not None:
+                raise Conflict(f"name '{body.name}' looks like the name of the active token "
+                               f"'{other}' (names that differ only in case, width, invisible "
+                               "characters or spacing are taken for one another): name it "
+                               f"'{other}' exactly, or distinctly", field="name")
             row = m.ApiToken(name=body.name, role=body.role, token_hash=hash_token(plain),
                              created_at=now)
             session.add(row)
@@ -1866,9 +2003,9 @@ class CalibrationService:
 
         return self._write(actor=actor, idem=None, out=sc.TokenCreated, work=work)
 
-    def list_tokens(self) -> list[sc.TokenPublic]:
+    def list_tokens(self, *, limit: int | None = None, offset: int = 0) -> list[sc.TokenPublic]:
         return self._read(lambda s: [sc.TokenPublic.model_validate(t, from_attributes=True)
-                                     for t in repo.list_tokens(s)])
+                                     for t in repo.list_tokens(s, limit=limit, offset=offset)])
 
     def revoke_token(self, token_id: int, *, actor: str) -> sc.TokenPublic:
         def work(session: Session, now: datetime) -> sc.TokenPublic:

@@ -229,7 +229,7 @@ def test_rotation_loops_without_drift_raise_no_alarm(client):
         lp = post(client, f"/mappings/{m['id']}/loops", rd())
         while lp["move"] is not None:
             applied += lp["move"]
-            lp = post(client, f"/loops/{lp['id']}/readings", rd())
+            lp = post(client, f"/loops/{lp['id']}/readings", {**rd(), "after_move": lp["move_number"]})
         return lp
 
     for _ in range(20):
@@ -332,7 +332,8 @@ def test_a_case_2_mapping_is_never_re_referenced_from_its_own_residuals(client):
         lp = post(client, f"/mappings/{m['id']}/loops", rd(angle))
         while lp["move"] is not None:
             applied += lp["move"]
-            lp = post(client, f"/loops/{lp['id']}/readings", rd(angle - applied))
+            lp = post(client, f"/loops/{lp['id']}/readings",
+                      {**rd(angle - applied), "after_move": lp["move_number"]})
         loops.append(lp)
     eps = episodes(client, m)
     assert eps, "the contradiction must be detected"

@@ -37,7 +37,8 @@ def test_same_key_for_another_request_is_refused(client, distance):
 def test_retried_loop_step_is_not_applied_twice(client, rotation):
     loop = post(client, f"/mappings/{rotation['id']}/loops",
                 {"readings": {"sensor1": 300.0 + rotation_signal(5.0), "sensor2": 300.0}})
-    body = {"readings": {"sensor1": 300.0 + rotation_signal(5.0 - loop["move"]), "sensor2": 300.0}}
+    body = {"readings": {"sensor1": 300.0 + rotation_signal(5.0 - loop["move"]), "sensor2": 300.0},
+            "after_move": 1}
     h = {"Idempotency-Key": "step-1"}
     a = client.post(f"{API}/loops/{loop['id']}/readings", json=body, headers=h).json()
     b = client.post(f"{API}/loops/{loop['id']}/readings", json=body, headers=h).json()
@@ -84,7 +85,8 @@ def test_two_controllers_run_loops_on_one_mapping_at_once(live_server):
                 while loop.get("move") is not None:
                     applied += loop["move"]
                     r = cc.post(f"/loops/{loop['id']}/readings", json={"readings": {
-                        "sensor1": 300.0 + rotation_signal(x_star - applied), "sensor2": 300.0}})
+                        "sensor1": 300.0 + rotation_signal(x_star - applied), "sensor2": 300.0},
+                        "after_move": loop["move_number"]})
                     if r.status_code != 200:
                         with lock:
                             errors.append(r.text)

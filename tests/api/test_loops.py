@@ -7,8 +7,11 @@ import pytest
 from tests.api.conftest import API, post, rotation_signal
 
 
-def readings(angle_left: float) -> dict:
-    return {"readings": {"sensor1": 300.0 + rotation_signal(angle_left), "sensor2": 300.0}}
+def readings(angle_left: float, after_move: int | None = None) -> dict:
+    body: dict = {"readings": {"sensor1": 300.0 + rotation_signal(angle_left), "sensor2": 300.0}}
+    if after_move is not None:
+        body["after_move"] = after_move
+    return body
 
 
 def run_loop(client, mapping, x_star):
@@ -16,7 +19,8 @@ def run_loop(client, mapping, x_star):
     applied = 0.0
     while loop["move"] is not None:
         applied += loop["move"]
-        loop = post(client, f"/loops/{loop['id']}/readings", readings(x_star - applied))
+        loop = post(client, f"/loops/{loop['id']}/readings",
+                    readings(x_star - applied, loop["move_number"]))
     return loop, applied
 
 
@@ -92,7 +96,7 @@ def test_loops_get_shorter_as_the_function_is_learned(client, rotation):
 
 def test_reading_for_a_finished_loop_is_409_and_changes_nothing(client, rotation):
     loop, applied = run_loop(client, rotation, 3.0)
-    r = client.post(f"{API}/loops/{loop['id']}/readings", json=readings(0.0))
+    r = client.post(f"{API}/loops/{loop['id']}/readings", json=readings(0.0, loop["moves"] + 1))
     assert r.status_code == 409
     assert client.get(f"{API}/loops/{loop['id']}").json() == loop
     assert client.post(f"{API}/loops/{loop['id']}/abort", json={}).status_code == 409
@@ -112,7 +116,8 @@ def test_loop_gives_up_when_the_sensor_sees_nothing(client, rotation):
         if loop["move"] is None:
             break
         loop = post(client, f"/loops/{loop['id']}/readings",
-                    {"readings": {"sensor1": 400.0, "sensor2": 300.0}})
+                    {"readings": {"sensor1": 400.0, "sensor2": 300.0},
+                     "after_move": loop["move_number"]})
     assert loop["status"] == "gave_up" and loop["reason"] and loop["message"]
     assert loop["moves"] <= rotation["max_loop_steps"]
     assert loop["tuples_learned"] == 0
@@ -166,3 +171,64 @@ def test_a_tuple_outside_the_range_is_refused_at_every_door(client, rotation, di
                     json={"position": distance["reference"]["position"] + 300.0})
     assert r.status_code == 422
     assert client.get(f"{API}/mappings/{distance['id']}/tuples").json() == []
+
+
+def test_a_reading_names_the_move_it_follows(client, rotation):
+    loop = post(client, f"/mappings/{rotation['id']}/loops", readings(7.0))
+    assert loop["move_number"] == 1 and loop["moves"] == 0
+    r = client.post(f"{API}/loops/{loop['id']}/readings", json=readings(7.0 - loop["move"]))
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "after_move"
+    r = client.post(f"{API}/loops/{loop['id']}/readings",
+                    json=readings(7.0 - loop["move"], after_move=2))
+    assert r.status_code == 409 and r.json()["errors"][0]["field"] == "after_move"
+    assert "only 1 moves" in r.json()["detail"]
+    assert client.get(f"{API}/loops/{loop['id']}").json() == loop
+    second = post(client, f"/loops/{loop['id']}/readings", readings(7.0 - loop["move"], 1))
+    assert second["moves"] == 1 and second["move_number"] in (2, None)
+
+
+def test_a_second_post_of_one_reading_is_409_and_moves_nothing(client, rotation):
+    """Two posts of the reading after move 1 (a controller that retried without an
+    Idempotency-Key, or two threads): the first advances the loop, the second is refused."""
+    loop = post(client, f"/mappings/{rotation['id']}/loops", readings(8.0))
+    body = readings(8.0 - loop["move"], after_move=1)
+    first = post(client, f"/loops/{loop['id']}/readings", body)
+    r = client.post(f"{API}/loops/{loop['id']}/readings", json=body)
+    assert r.status_code == 409 and r.json()["errors"][0]["field"] == "after_move"
+    assert "answered move 1 already" in r.json()["detail"]
+    now = client.get(f"{API}/loops/{loop['id']}").json()
+    assert now == first and len(now["steps"]) == 2
+
+
+def test_racing_posts_of_one_reading_advance_the_loop_once(live_server):
+    """The issue's race, on real threads through uvicorn against the real database: of five
+    simultaneous posts of the reading after move 1, exactly one advances the loop."""
+    import threading
+
+    import httpx
+
+    from tests.conftest import TABLE2_ROTATION
+
+    with httpx.Client(base_url=live_server.url + API, timeout=30) as c:
+        m = c.post("/mappings", json=TABLE2_ROTATION).json()
+        c.post(f"/mappings/{m['id']}/reference",
+               json={"position": 0.0, "readings": {"sensor1": 300.0, "sensor2": 300.0}})
+        loop = c.post(f"/mappings/{m['id']}/loops", json=readings(8.0)).json()
+    body = readings(8.0 - loop["move"], after_move=1)
+    codes: list[int] = []
+    barrier = threading.Barrier(5)
+
+    def send() -> None:
+        with httpx.Client(base_url=live_server.url + API, timeout=30) as cc:
+            barrier.wait()
+            codes.append(cc.post(f"/loops/{loop['id']}/readings", json=body).status_code)
+
+    threads = [threading.Thread(target=send) for _ in range(5)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert sorted(codes) == [200, 409, 409, 409, 409]
+    with httpx.Client(base_url=live_server.url + API) as c:
+        now = c.get(f"/loops/{loop['id']}").json()
+    assert now["moves"] == 1 and len(now["steps"]) == 2

@@ -85,7 +85,9 @@ def test_update_is_versioned_and_validated(client):
 def test_soft_delete_keeps_history(client):
     m = post(client, "/mappings", TABLE2_DISTANCE)
     assert client.delete(f"{API}/mappings/{m['id']}").status_code == 200
-    assert client.get(f"{API}/mappings/{m['id']}").status_code == 404
+    r = client.get(f"{API}/mappings/{m['id']}")
+    assert r.status_code == 410 and r.json()["errors"][0]["field"] == "mapping_id"
+    assert r.json()["deleted_at"] and "was deleted" in r.json()["detail"]
     assert client.get(f"{API}/mappings").json() == []
     deleted = client.get(f"{API}/mappings", params={"include_deleted": True}).json()
     assert deleted[0]["deleted_at"] is not None

@@ -144,7 +144,7 @@ CASES: list[tuple[str, str, str, dict, int | None]] = [
     ("attempt id huge", "GET", "/attempts/99999999999999999999999", {}, 422),
     # loops
     ("readings for a finished loop", "POST", "/loops/{l}/readings",
-     {"json": {"readings": {"sensor1": 300.0, "sensor2": 300.0}}}, 409),
+     {"json": {"readings": {"sensor1": 300.0, "sensor2": 300.0}, "after_move": 1}}, 409),
     ("abort a finished loop", "POST", "/loops/{l}/abort", {"json": {}}, 409),
     ("loop on an estimate mapping", "POST", "/mappings/{d}/loops",
      {"json": {"readings": {"sensor1": 1.0}}}, 409),

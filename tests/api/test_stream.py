@@ -54,3 +54,27 @@ def test_stream_delivers_changes_in_order_and_resumes(live_server):
     t.start()
     t.join(15)
     assert [e["id"] for e in again] == [got[1]["id"], got[2]["id"]]
+
+
+def test_a_stream_of_an_unknown_mapping_is_a_404_before_it_starts(live_server):
+    r = httpx.get(f"{live_server.url}{API}/events/stream?mapping_id=999999", timeout=10)
+    assert r.status_code == 404
+    assert r.headers["content-type"].startswith("application/json")
+    assert r.json()["errors"][0]["field"] == "mapping_id"
+
+
+def test_a_stream_of_one_mapping_sees_only_that_mapping(live_server):
+    with httpx.Client(base_url=live_server.url + API) as c:
+        a = c.post("/mappings", json=TABLE2_DISTANCE).json()
+        b = c.post("/mappings", json={**TABLE2_DISTANCE, "name": "Other"}).json()
+    got: list[dict] = []
+    ready = threading.Event()
+    reader = threading.Thread(target=read_events, args=(
+        f"{live_server.url}{API}/events/stream?mapping_id={b['id']}", got, 1, ready))
+    reader.start()
+    assert ready.wait(10)
+    with httpx.Client(base_url=live_server.url + API) as c:
+        c.post(f"/mappings/{a['id']}/tuples", json={"x": 10.0, "s": -5.0})
+        c.post(f"/mappings/{b['id']}/tuples", json={"x": 20.0, "s": -9.0})
+    reader.join(15)
+    assert [(e["event"], e["data"]["mapping_id"]) for e in got] == [("tuple.imported", b["id"])]

@@ -166,7 +166,8 @@ def test_readings_lists_everywhere_readings_are_sent(client, rotation):
     assert loop["steps"][0]["readings_used"] == 1      # the fewest of any channel
     assert loop["steps"][0]["readings"] == {"sensor1": 360.0, "sensor2": 300.0}
     loop = post(client, f"/loops/{loop['id']}/readings",
-                {"readings": {"sensor1": [330.0, 330.0, 331.0], "sensor2": [300.0] * 3}})
+                {"readings": {"sensor1": [330.0, 330.0, 331.0], "sensor2": [300.0] * 3},
+                 "after_move": 1})
     assert loop["steps"][1]["readings_used"] == 3
     check = post(client, f"/mappings/{rotation['id']}/reference/check",
                  {"readings": {"sensor1": [300.0, 300.5, 299.5], "sensor2": [300.0] * 4}})
@@ -196,10 +197,13 @@ def test_non_finite_readings_in_a_list_are_refused(client, distance):
     assert r.status_code == 422
 
 
-def test_an_unknown_channel_with_a_list_is_still_named(client, distance):
+def test_a_channel_the_mapping_does_not_read_is_named_with_a_list_too(client, distance):
     r = client.post(f"{API}/mappings/{distance['id']}/estimate",
                     json={"readings": {"sensor1": [400.0, 401.0], "sensr1": [1.0]}})
-    assert "readings.sensr1" in errors_of(r)
+    assert r.status_code == 200 and r.json()["ignored_channels"] == ["sensr1"]
+    r = client.post(f"{API}/mappings/{distance['id']}/estimate",
+                    json={"readings": {"sensr1": [400.0, 401.0]}})
+    assert "readings.sensor1" in errors_of(r)
 
 
 # ------------------------------------------------------------------ noise and advice

@@ -55,7 +55,7 @@ def corrective_loop(post: Post, mapping_id: int, angle: float) -> dict:
     loop = post(f"/mappings/{mapping_id}/loops", readings())
     while loop["move"] is not None:
         applied += loop["move"]
-        loop = post(f"/loops/{loop['id']}/readings", readings())
+        loop = post(f"/loops/{loop['id']}/readings", {**readings(), "after_move": loop["move_number"]})
     return loop
 
 

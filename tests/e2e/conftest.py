@@ -10,8 +10,10 @@ test-artifacts/screenshots/ as the tests run.
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -56,8 +58,22 @@ def secured(app_settings: Settings) -> Iterator[tuple[LiveServer, dict[str, str]
         yield server, tokens
 
 
+def wait_js(page, expression: str, arg: Any = None, timeout: float = 15_000) -> Any:
+    """Until ``expression`` (or the function, called with ``arg``) is truthy in the page; its
+    value. Playwright's ``wait_for_function`` evaluates its predicate with ``eval``, which the
+    service's Content-Security-Policy forbids (script-src 'self'); ``page.evaluate`` is run by
+    the browser's debugger, which the policy does not govern."""
+    deadline = time.monotonic() + timeout / 1000
+    while not (value := page.evaluate(expression, arg)):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"still false after {timeout:.0f} ms: {expression}")
+        page.wait_for_timeout(50)
+    return value
+
+
 class Browser:
-    """One browser context on one server, with a screenshot helper and its console errors."""
+    """One browser context on one server, with a screenshot helper and its console errors (page
+    errors and violations of the service's Content-Security-Policy)."""
 
     def __init__(self, browser, base: str, test_name: str, viewport: dict | None = None) -> None:
         self.context = browser.new_context(viewport=viewport or DESKTOP, accept_downloads=True)
@@ -66,6 +82,8 @@ class Browser:
         self.base = base
         self.errors: list[str] = []
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("console", lambda m: self.errors.append(m.text)
+                     if "Content Security Policy" in m.text else None)
         self.prefix = re.sub(r"[^a-z0-9]+", "-", test_name.lower().removeprefix("test_")).strip("-")
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
 

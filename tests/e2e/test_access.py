@@ -7,7 +7,7 @@ import httpx
 
 from tests.conftest import LiveServer
 from tests.e2e.cell import P_REF, attempt, corrective_loop, distance_signal, table2
-from tests.e2e.conftest import TABLET, Browser
+from tests.e2e.conftest import TABLET, Browser, wait_js
 
 # Every control that is enabled must be marked as navigation (data-nav): anything else could
 # change something. Write controls are marked data-write.
@@ -141,12 +141,12 @@ def test_the_link_to_the_3d_view(browser, app_settings, request) -> None:
         try:
             ui.open()
             link = ui.page.get_by_test_id("view-link")
-            ui.page.wait_for_function(
-                "() => document.querySelector('[data-testid=view-link]')?.href === 'http://127.0.0.1:8089/'")
+            wait_js(
+                ui.page, "() => document.querySelector('[data-testid=view-link]')?.href === 'http://127.0.0.1:8089/'")
             assert link.get_attribute("target") == "_blank"
             ui.page.goto(f"{server.url}/?view=http://127.0.0.1:9/#/mappings")
-            ui.page.wait_for_function(
-                "() => document.querySelector('[data-testid=view-link]')?.href === 'http://127.0.0.1:9/'")
+            wait_js(
+                ui.page, "() => document.querySelector('[data-testid=view-link]')?.href === 'http://127.0.0.1:9/'")
             link.get_by_text("(not running)").wait_for()  # nothing answers there
             ui.shot("01-view-link", full_page=False)
         finally:

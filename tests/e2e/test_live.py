@@ -9,10 +9,11 @@ import time
 import httpx
 
 from tests.e2e.cell import P_REF, attempt, corrective_loop, distance_signal, table2
+from tests.e2e.conftest import wait_js
 
 
 def wait_attr(page, testid: str, attr: str, value: str, timeout: float = 15_000) -> None:
-    page.wait_for_function(
+    wait_js(page,
         "([id, attr, value]) => document.querySelector(`[data-testid=${id}]`)?.dataset[attr] === value",
         arg=[testid, attr, value], timeout=timeout)
 
@@ -53,7 +54,7 @@ def test_plot_updates_live_from_attempts_and_a_corrective_loop(ui, post, api) ->
     page.get_by_test_id("success-plot").wait_for()
     assert page.get_by_test_id("executions").inner_text().startswith("Executions\n4")
     attempt(post, d["id"], -30.0)  # one more, while the history is open
-    page.wait_for_function(
+    wait_js(page,
         "document.querySelectorAll('[data-testid=timeline] li.tl-item[data-attempt]').length === 5")
     ui.shot("03-distance-history")
 
@@ -210,7 +211,7 @@ def test_discard_and_restore_a_tuple_changes_the_curve_at_once(ui, post, api) ->
     assert f"Discarded tuple #{outlier}" in page.get_by_test_id("tuple-changed").inner_text()
     after = api.get(f"/mappings/{d['id']}/function", params={"points": 50}).json()
     assert after["tuples_used"] == 6 and after["curve"]["s"] != before["curve"]["s"]
-    page.wait_for_function(
+    wait_js(page,
         "before => document.querySelector('[data-testid=expected-error]').innerText !== before",
         arg=error_before)
     ui.shot("01-outlier-discarded")

@@ -15,7 +15,7 @@ import pytest
 
 from tests.conftest import TABLE2_DISTANCE
 from tests.e2e.cell import P_REF, S_REF, OperatorClient
-from tests.e2e.conftest import ROOT, Browser
+from tests.e2e.conftest import ROOT, Browser, wait_js
 from tests.e2e.test_access import ENABLED_UNMARKED, WRITE_CONTROLS
 
 ARTIFACTS = ROOT / "test-artifacts"
@@ -75,7 +75,7 @@ def shown(card, testid: str) -> str:
 
 def wait_offset(page, card, offset: float) -> None:
     """Until the card shows `offset` as the applied offset (the page reloads the list)."""
-    page.wait_for_function(
+    wait_js(page,
         "([el, v]) => Math.abs(Number(el.dataset.offset) - v) < 1e-6",
         arg=[card.element_handle(), offset])
     assert sig(offset) in shown(card, "sensor-offset")

@@ -12,6 +12,7 @@ import re
 
 from tests.conftest import TABLE2_DISTANCE
 from tests.e2e.cell import P_REF, S_REF, distance_signal
+from tests.e2e.conftest import wait_js
 from tests.e2e.test_configure import field
 from tests.e2e.test_drift import doc_shot
 
@@ -73,8 +74,8 @@ def test_tolerance_field_derived_then_set(ui, api) -> None:
     m = api.get(f"/mappings/{m['id']}").json()
     assert (m["tolerance"], m["tolerance_source"]) == (8.0, "set")
     hint = page.get_by_test_id("tolerance-source")
-    page.wait_for_function("() => document.querySelector('[data-testid=tolerance-source]')"
-                           ".textContent.startsWith('Set: ±8 mm')")
+    wait_js(page, "() => document.querySelector('[data-testid=tolerance-source]')"
+                  ".textContent.startsWith('Set: ±8 mm')")
     assert hint.get_attribute("data-source") == "set"
     tolerance = page.locator('[data-field="tolerance"]')
     tolerance.evaluate("el => el.scrollIntoView({block: 'center'})")  # clear of the sticky top bar

@@ -215,7 +215,8 @@ class Controller(threading.Thread):
                 assert lp["status"] == "aborted"
                 return
             applied += lp["move"]
-            lp = self.post(f"/loops/{lp['id']}/readings", readings(applied))
+            lp = self.post(f"/loops/{lp['id']}/readings",
+                           {**readings(applied), "after_move": lp["move_number"]})
         assert lp["status"] != "running", lp
 
     def run(self) -> None:

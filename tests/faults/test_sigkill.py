@@ -93,7 +93,8 @@ def test_open_work_left_by_a_kill_can_be_continued_or_aborted(database_url, tmp_
             while lp["move"] is not None:
                 applied += lp["move"]
                 lp = c.post(f"/loops/{lp['id']}/readings", json={"readings": {
-                    "sensor1": 300.0 + rotation_signal(6.0 - applied), "sensor2": 300.0}}).json()
+                    "sensor1": 300.0 + rotation_signal(6.0 - applied), "sensor2": 300.0},
+                    "after_move": lp["move_number"]}).json()
             assert lp["status"] == "aligned" and lp["tuples_learned"] == lp["moves"] > 0
             r = c.post(f"/loops/{l2['id']}/abort", json={"reason": "after restart"})
             assert r.json()["status"] == "aborted", r.text

@@ -20,6 +20,7 @@ from changecal.sdk import (
     ConflictError,
     ConnectionFailed,
     Estimate,
+    GoneError,
     Mapping,
     NotFoundError,
     UnavailableError,
@@ -434,6 +435,9 @@ def test_client_basics(live_server):
         assert gone.deleted_at is not None
         with pytest.raises(NotFoundError):
             cc.mapping("Distance x")
+        with pytest.raises(GoneError) as gone_by_id:
+            cc.mapping(m.id)
+        assert gone_by_id.value.status == 410 and gone_by_id.value.deleted_at
         with pytest.raises(Exception) as frozen:
             m.name = "x"  # type: ignore[misc]
         assert "cannot assign" in str(frozen.value)

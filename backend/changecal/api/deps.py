@@ -31,6 +31,13 @@ bearer = HTTPBearer(auto_error=False, description="An API token: `Authorization:
 class Principal:
     actor: str
     role: Role
+    # the API token's id, None for open mode's local caller
+    token_id: int | None = None
+
+    @property
+    def credential(self) -> str:
+        """What the per-credential caps count by: the token, or ``local``."""
+        return f"token {self.token_id}" if self.token_id is not None else "local"
 
 
 # Headers that a proxy adds: a request carrying one came from elsewhere, whatever the socket says.
@@ -58,7 +65,7 @@ def authenticate(service: CalibrationService, settings: Settings,
         row = service.authenticate(credentials.credentials)
         if row is None:
             raise Unauthorized("the API token is unknown or revoked")
-        return Principal(actor=f"{row.name} (token {row.id})", role=Role(row.role))
+        return Principal(actor=f"{row.name} (token {row.id})", role=Role(row.role), token_id=row.id)
     if settings.tokens_required:
         raise Unauthorized("this service requires an API token: send Authorization: Bearer <token>")
     if came_through_proxy(headers):
@@ -86,6 +93,7 @@ def require(role: Role):  # noqa: ANN201
             raise Forbidden(f"this needs the {role.value} role; the token has {principal.role.value}")
         return principal
 
+    check.required_role = role  # type: ignore[attr-defined]  # for api.query's refusals
     return check
 
 

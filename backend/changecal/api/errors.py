@@ -11,7 +11,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 
-from changecal.errors import ChangeCalError, Unavailable
+from changecal.errors import ChangeCalError, TooManyRequests, Unavailable
 
 log = logging.getLogger("changecal")
 
@@ -21,6 +21,26 @@ def _field(loc: tuple | list) -> str:
     if parts and parts[0] == "body":
         parts = parts[1:]
     return ".".join(parts) or "body"
+
+
+def _json_error(err: dict, doc: object) -> str:
+    """FastAPI's ``json_invalid`` error (``loc`` ``["body", <character offset>]``) in words: what
+    is wrong, at which line and column, and a little of the text there."""
+    loc = err.get("loc", ())
+    pos = loc[1] if len(loc) > 1 and isinstance(loc[1], int) else None
+    why = str((err.get("ctx") or {}).get("error") or "invalid JSON")
+    if pos is None:
+        return f"not valid JSON: {why}"
+    text = doc.decode("utf-8", "replace") if isinstance(doc, bytes) else doc
+    where = f"character {pos + 1}"
+    near = ""
+    if isinstance(text, str) and 0 <= pos <= len(text):
+        line = text.count("\n", 0, pos) + 1
+        column = pos - (text.rfind("\n", 0, pos) + 1) + 1
+        where = f"line {line}, column {column} (character {pos + 1})"
+        shown = text[max(0, pos - 20):pos + 20]
+        near = f" near {shown!r}" if shown.strip() else " (at the end of the body)"
+    return f"not valid JSON: {why} at {where}{near}"
 
 
 def _body(detail: str, errors: list[dict[str, str]]) -> dict:
@@ -59,9 +79,12 @@ def error_response(exc: ChangeCalError) -> JSONResponse:
     """The answer to a domain error; also what the guards in front of the app send."""
     errors = [{"field": f, "message": msg} for f, msg in exc.errors]
     headers = {"Retry-After": "1"} if isinstance(exc, Unavailable) else None
+    if isinstance(exc, TooManyRequests):
+        headers = {"Retry-After": "5"}
     if exc.status_code == 401:
         headers = {"WWW-Authenticate": "Bearer"}
-    return JSONResponse(_body(exc.message, errors), status_code=exc.status_code, headers=headers)
+    return JSONResponse({**_body(exc.message, errors), **exc.extra},
+                        status_code=exc.status_code, headers=headers)
 
 
 def install(app: FastAPI) -> None:
@@ -73,6 +96,9 @@ def install(app: FastAPI) -> None:
     async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
         errors = []
         for err in exc.errors():
+            if err.get("type") == "json_invalid":
+                errors.append({"field": "body", "message": _json_error(err, exc.body)})
+                continue
             msg = str(err.get("msg", "invalid"))
             msg = msg.removeprefix("Value error, ")
             errors.append({"field": _field(err.get("loc", ())), "message": msg})

@@ -19,11 +19,25 @@ event stream): what a request must be before any route looks at it.
 
 Every refusal is a JSON error like the routes' (``errors.error_response``); one of a request
 with a body closes the connection, so that the unread body is not read after all.
+
+- ``SecurityHeaders`` (the outermost of these, so that the refusals above carry them too) adds
+  to every answer ``X-Content-Type-Options: nosniff``, ``Referrer-Policy: same-origin`` and a
+  Content-Security-Policy with ``frame-ancestors 'none'``: for the API (``/api/``,
+  ``/openapi.json``) nothing may load or run (it is data, never a page); the browser app may run
+  and style with its own files only (no inline script or style, no eval); a page the service
+  writes itself (``/docs``, the placeholder at ``/``) may run exactly its own inline scripts and
+  styles, each allowed by its SHA-256. ``same-origin``, not ``no-referrer``: no address of the
+  service reaches another site either way, and under ``no-referrer`` a browser sends
+  ``Origin: null`` with a form post of the service's own page, which the cross-site check
+  refuses. It only adds headers to ``http.response.start``: the event stream streams on.
 """
 
 from __future__ import annotations
 
-from collections.abc import Awaitable, Callable, MutableMapping
+import base64
+import hashlib
+import re
+from collections.abc import Awaitable, Callable, Iterable, Mapping, MutableMapping
 from typing import Any
 
 from starlette.concurrency import run_in_threadpool
@@ -217,3 +231,92 @@ class RequestGuard:
 
 async def _nothing() -> Message:
     return {"type": "http.disconnect"}
+
+
+# ------------------------------------------------------------------ security headers
+
+#: The API's answers are data, never a page: nothing may load, run or frame them.
+DATA_POLICY = "default-src 'none'; frame-ancestors 'none'; base-uri 'none'; form-action 'none'"
+DATA_PATHS = ("/openapi.json",)
+
+
+def page_policy(scripts: Iterable[str] = (), styles: Iterable[str] = (),
+                connect: Iterable[str] = ()) -> str:
+    """A page's Content-Security-Policy: its own files, plus the given inline scripts and styles
+    (by their SHA-256) and the given ``connect-src`` sources; images also as ``data:`` (the
+    app's icon, Swagger UI's CSS icons); no plugins, no ``<base>``, no framing."""
+    def sources(extra: Iterable[str]) -> str:
+        return " ".join(["'self'", *extra])
+
+    return "; ".join([
+        "default-src 'self'",
+        f"script-src {sources(map(sha256_source, scripts))}",
+        f"style-src {sources(map(sha256_source, styles))}",
+        "img-src 'self' data:",
+        f"connect-src {sources(connect)}",
+        "object-src 'none'",
+        "base-uri 'none'",
+        "form-action 'self'",
+        "frame-ancestors 'none'",
+    ])
+
+
+def sha256_source(text: str) -> str:
+    """The CSP source that allows exactly the inline element whose text is ``text``."""
+    return "'sha256-" + base64.b64encode(hashlib.sha256(text.encode()).digest()).decode() + "'"
+
+
+def inline_elements(tag: str, html: str) -> list[str]:
+    """The text of every inline ``<script>`` or ``<style>`` of ``html`` (a script with ``src`` is
+    not inline)."""
+    return [m.group(2) for m in re.finditer(rf"<{tag}(\s[^>]*)?>(.*?)</{tag}\s*>", html,
+                                            re.S | re.I)
+            if not re.search(r"\ssrc\s*=", m.group(1) or "", re.I)]
+
+
+def own_page_policy(html: str) -> str:
+    """The policy of a page the service writes itself: exactly its inline scripts and styles."""
+    return page_policy(scripts=inline_elements("script", html),
+                       styles=inline_elements("style", html))
+
+
+#: The built browser app: its own files only. It probes the simulated cell's 3D view, whose
+#: address is a run-time setting (any host and port, config.ts), so it may connect to any
+#: http(s) origin; only its own scripts can run to use that (script-src 'self', no eval).
+APP_POLICY = page_policy(connect=("http:", "https:"))
+
+
+class SecurityHeaders:
+    """``nosniff``, ``Referrer-Policy: same-origin`` and a Content-Security-Policy on every
+    answer (see the module); ``pages`` maps the path of a page the service writes itself to its
+    HTML, whose inline scripts and styles are then allowed by hash. A header the app set is
+    kept."""
+
+    def __init__(self, app: ASGIApp, pages: Mapping[str, str] | None = None) -> None:
+        self.app = app
+        self.pages = {path: own_page_policy(html) for path, html in (pages or {}).items()}
+
+    def policy(self, path: str) -> str:
+        if path in self.pages:
+            return self.pages[path]
+        if path.startswith(API_PREFIX) or path in DATA_PATHS:
+            return DATA_POLICY
+        return APP_POLICY
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        extra = [(b"content-security-policy", self.policy(scope["path"]).encode()),
+                 (b"x-content-type-options", b"nosniff"),
+                 (b"referrer-policy", b"same-origin")]
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                present = {bytes(name).lower() for name, _ in headers}
+                headers += [h for h in extra if h[0] not in present]
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)

@@ -109,6 +109,7 @@ class CombinedReadings:
     - ``sigma_one``: σ of the signal for one reading of each channel, when every channel of
       the expression had at least 3 readings (else ``None``).
     - ``sigma_combined``: σ of the signal evaluated on the combined values (same condition).
+    - ``ignored``: channels sent that the expression does not read (not combined, not used).
     """
 
     values: dict[str, float]
@@ -116,6 +117,8 @@ class CombinedReadings:
     channel_sigma: dict[str, float]
     sigma_one: float | None
     sigma_combined: float | None
+    # channels that were sent but that the expression does not read (left out of everything)
+    ignored: tuple[str, ...] = ()
 
     @property
     def used(self) -> int:

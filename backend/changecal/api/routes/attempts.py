@@ -7,14 +7,13 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Path, Query, status
 
 from changecal.api.deps import Controller, IdemKey, Operator, ServiceDep, Viewer
-from changecal.api.routes import ERRORS
+from changecal.api.routes import ERRORS, ReasonBody
 from changecal.schemas import (
     AttemptCheck,
     AttemptPosition,
     AttemptPublic,
     GuidanceStepPublic,
     ReadingsIn,
-    ReasonIn,
 )
 
 router = APIRouter(tags=["attempts"], responses=ERRORS)
@@ -68,14 +67,14 @@ def confirm_attempt(svc: ServiceDep, who: Operator, idem: IdemKey,
 
 
 @router.post("/attempts/{attempt_id}/reject", name="reject_attempt")
-def reject_attempt(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def reject_attempt(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                    attempt_id: int = AttemptId) -> AttemptPublic:
     """A person rejects the attempt: nothing is learned from it."""
     return svc.reject_attempt(attempt_id, body.reason, actor=who.actor, idem=idem)
 
 
 @router.post("/attempts/{attempt_id}/cancel", name="cancel_attempt")
-def cancel_attempt(body: ReasonIn, svc: ServiceDep, who: Controller, idem: IdemKey,
+def cancel_attempt(body: ReasonBody, svc: ServiceDep, who: Controller, idem: IdemKey,
                    attempt_id: int = AttemptId) -> AttemptPublic:
     """The controller gives the attempt up (the part left, the cell stopped)."""
     return svc.cancel_attempt(attempt_id, body.reason, actor=who.actor, idem=idem)
@@ -84,6 +83,9 @@ def cancel_attempt(body: ReasonIn, svc: ServiceDep, who: Controller, idem: IdemK
 @router.get("/guidance", name="list_pending_steps")
 def list_pending_steps(svc: ServiceDep, _who: Viewer,
                        mapping_id: Annotated[int | None, Query(ge=1, le=2**62)] = None,
+                       limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                       offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
                        ) -> list[GuidanceStepPublic]:
-    """Guidance and confirmation steps waiting for a person, oldest first."""
-    return svc.pending_steps(mapping_id)
+    """Guidance and confirmation steps waiting for a person, oldest first, a page at a time
+    (attempts that wait longer than `attempt_timeout_hours` are cancelled and leave it)."""
+    return svc.pending_steps(mapping_id, limit=limit, offset=offset)

@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Path, status
+from typing import Annotated
 
+from fastapi import APIRouter, Path, Query, status
+from pydantic import AfterValidator
+
+from changecal import names
 from changecal.api.deps import Controller, IdemKey, Operator, ServiceDep, Viewer
-from changecal.api.routes import ERRORS
+from changecal.api.routes import ERRORS, Limit, MappingUpdateBody, Offset, ReasonBody
 from changecal.schemas import (
     DriftEpisodePublic,
     EstimatePublic,
     LatestReadings,
     MappingCreate,
     MappingPublic,
-    MappingUpdate,
     ReadingsIn,
-    ReasonIn,
     ReferenceCheckIn,
     ReferenceCheckPublic,
     ReferenceCreate,
@@ -33,8 +35,20 @@ def create_mapping(body: MappingCreate, svc: ServiceDep, who: Operator,
 
 
 @router.get("", name="list_mappings")
-def list_mappings(svc: ServiceDep, _who: Viewer, include_deleted: bool = False) -> list[MappingPublic]:
-    return svc.list_mappings(include_deleted=include_deleted)
+def list_mappings(
+    svc: ServiceDep, _who: Viewer, include_deleted: bool = False,
+    name: Annotated[str | None, Query(min_length=1, max_length=names.MAX_LENGTH, description=
+        "Only the mapping of this name, exactly as stored (case included; surrounding spaces "
+        "and Unicode normalisation as when it was named)."), AfterValidator(names.normal)] = None,
+    cell: Annotated[str | None, Query(min_length=1, max_length=names.MAX_LENGTH, description=
+        "Only the mappings of this cell, exactly as stored."), AfterValidator(names.normal)
+    ] = None,
+    limit: Limit = 100, offset: Offset = 0,
+) -> list[MappingPublic]:
+    """Mappings by id, oldest first; page with `limit` and `offset` (a page shorter than
+    `limit` is the last)."""
+    return svc.list_mappings(include_deleted=include_deleted, name=name, cell=cell, limit=limit,
+                             offset=offset)
 
 
 @router.get("/{mapping_id}", name="get_mapping")
@@ -43,7 +57,7 @@ def get_mapping(svc: ServiceDep, _who: Viewer, mapping_id: int = MappingId) -> M
 
 
 @router.patch("/{mapping_id}", name="update_mapping")
-def update_mapping(body: MappingUpdate, svc: ServiceDep, who: Operator, idem: IdemKey,
+def update_mapping(body: MappingUpdateBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                    mapping_id: int = MappingId) -> MappingPublic:
     """Change some parameters; the change is versioned and in the history."""
     return svc.update_mapping(mapping_id, body, actor=who.actor, idem=idem)
@@ -64,9 +78,10 @@ def record_reference(body: ReferenceCreate, svc: ServiceDep, who: Operator, idem
 
 
 @router.get("/{mapping_id}/references", name="list_references")
-def list_references(svc: ServiceDep, _who: Viewer,
-                    mapping_id: int = MappingId) -> list[ReferencePublic]:
-    return svc.list_references(mapping_id)
+def list_references(svc: ServiceDep, _who: Viewer, mapping_id: int = MappingId,
+                    limit: Limit = 100, offset: Offset = 0) -> list[ReferencePublic]:
+    """Every reference recorded for the mapping, oldest first."""
+    return svc.list_references(mapping_id, limit=limit, offset=offset)
 
 
 @router.post("/{mapping_id}/reference/check", name="check_reference")
@@ -78,17 +93,17 @@ def check_reference(body: ReferenceCheckIn, svc: ServiceDep, who: Controller, id
 
 
 @router.get("/{mapping_id}/drift", name="list_drift_episodes")
-def list_drift_episodes(svc: ServiceDep, _who: Viewer,
-                        mapping_id: int = MappingId) -> list[DriftEpisodePublic]:
+def list_drift_episodes(svc: ServiceDep, _who: Viewer, mapping_id: int = MappingId,
+                        limit: Limit = 100, offset: Offset = 0) -> list[DriftEpisodePublic]:
     """Every detected drift of the mapping, newest first: when, how large, what was done."""
-    return svc.list_drift_episodes(mapping_id)
+    return svc.list_drift_episodes(mapping_id, limit=limit, offset=offset)
 
 
 drift_router = APIRouter(prefix="/drift", tags=["mappings"], responses=ERRORS)
 
 
 @drift_router.post("/{episode_id}/dismiss", name="dismiss_drift")
-def dismiss_drift(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def dismiss_drift(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                   episode_id: int = Path(ge=1, le=2**62, description="The drift episode's id.")
                   ) -> DriftEpisodePublic:
     """A person has looked at the drift and closes the episode; the monitor starts afresh."""
@@ -96,7 +111,7 @@ def dismiss_drift(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
 
 
 @drift_router.post("/{episode_id}/apply", name="apply_drift")
-def apply_drift(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def apply_drift(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                 episode_id: int = Path(ge=1, le=2**62, description="The drift episode's id.")
                 ) -> DriftEpisodePublic:
     """A person applies the re-reference the episode proposes (one the `auto` policy does not

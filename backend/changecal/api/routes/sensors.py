@@ -8,21 +8,20 @@ from fastapi import APIRouter, Path, Query
 from pydantic import AfterValidator
 
 from changecal.api.deps import Controller, IdemKey, Operator, ServiceDep, Viewer
-from changecal.api.routes import ERRORS
+from changecal.api.routes import ERRORS, ReasonBody, SensorResetBody
 from changecal.schemas import (
     CELL_PATTERN,
     CHANNEL_PATTERN,
-    ReasonIn,
     ReferenceReadingsIn,
     ReferenceReadingsPublic,
     SensorPublic,
-    SensorResetIn,
+    clean_cell,
 )
 
 router = APIRouter(prefix="/cells", tags=["sensors"], responses=ERRORS)
 Cell = Annotated[str, Path(min_length=1, max_length=200, pattern=CELL_PATTERN,
                            description="The cell's name (a mapping's `cell`)."),
-                 AfterValidator(str.strip)]   # as a mapping's cell is stored
+                 AfterValidator(clean_cell)]   # as a mapping's cell is stored
 ChannelName = Annotated[str, Path(pattern=CHANNEL_PATTERN,
                                   description="The channel, as the signals name it.")]
 
@@ -48,7 +47,7 @@ def list_sensors(svc: ServiceDep, _who: Viewer, cell: Cell,
 
 
 @router.post("/{cell}/sensors/{channel}/reset", name="reset_sensor")
-def reset_sensor(body: SensorResetIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def reset_sensor(body: SensorResetBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                  cell: Cell, channel: ChannelName) -> SensorPublic:
     """Set the sensor's offset (0: its baseline again) for every mapping of the cell; the
     tracker starts afresh there. Undo with `POST .../reset/undo`."""
@@ -56,7 +55,7 @@ def reset_sensor(body: SensorResetIn, svc: ServiceDep, who: Operator, idem: Idem
 
 
 @router.post("/{cell}/sensors/{channel}/reset/undo", name="undo_sensor_reset")
-def undo_sensor_reset(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def undo_sensor_reset(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                       cell: Cell, channel: ChannelName) -> SensorPublic:
     """Put the sensor back as it stood before its newest reset not undone yet. 409 if none."""
     return svc.sensors.undo_reset(cell, channel, body, actor=who.actor, idem=idem)

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Path, Request, status
 
 from changecal import __version__
 from changecal.api.deps import Admin, ServiceDep, Viewer, tokens_required_for
-from changecal.api.routes import ERRORS
+from changecal.api.routes import ERRORS, Limit, Offset
 from changecal.schemas import ServiceInfo, TokenCreate, TokenCreated, TokenPublic, WhoAmI
 
 router = APIRouter(tags=["system"], responses=ERRORS)
@@ -22,13 +22,14 @@ def health(svc: ServiceDep) -> dict[str, str]:
 
 
 @router.get("/info", name="get_info")
-def get_info(request: Request, svc: ServiceDep) -> ServiceInfo:
+def get_info(request: Request) -> ServiceInfo:
     """What the browser app needs before sign-in: whether tokens are required, where the
-    simulated cell's 3D view runs (no token needed)."""
+    simulated cell's 3D view runs (no token needed, and no database query)."""
     settings = request.app.state.settings
     return ServiceInfo(version=__version__,
                        tokens_required=tokens_required_for(settings, request.headers),
-                       database=svc.db.dialect, view_url=settings.view_url or None)
+                       database=request.app.state.service.db.dialect,
+                       view_url=settings.view_url or None)
 
 
 @router.get("/whoami", name="whoami")
@@ -38,8 +39,10 @@ def whoami(request: Request, who: Viewer) -> WhoAmI:
 
 
 @router.get("/tokens", name="list_tokens")
-def list_tokens(svc: ServiceDep, _who: Admin) -> list[TokenPublic]:
-    return svc.list_tokens()
+def list_tokens(svc: ServiceDep, _who: Admin, limit: Limit = 100,
+                offset: Offset = 0) -> list[TokenPublic]:
+    """Every token, revoked ones included, oldest first."""
+    return svc.list_tokens(limit=limit, offset=offset)
 
 
 @router.post("/tokens", status_code=status.HTTP_201_CREATED, name="create_token")

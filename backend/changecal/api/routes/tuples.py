@@ -7,12 +7,11 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Query, status
 
 from changecal.api.deps import IdemKey, Operator, ServiceDep, Viewer
-from changecal.api.routes import ERRORS
+from changecal.api.routes import ERRORS, ReasonBody
 from changecal.method import TupleSource
 from changecal.schemas import (
     ChangeFunctionPublic,
     IsoDateTime,
-    ReasonIn,
     TupleCreate,
     TupleImport,
     TupleImportResult,
@@ -28,7 +27,10 @@ TupleId = Annotated[int, Path(ge=1, le=2**62, description="The tuple's id.")]
 def list_tuples(
     svc: ServiceDep, _who: Viewer, mapping_id: MappingId,
     source: TupleSource | None = None, active: bool | None = None,
-    since: IsoDateTime | None = None, until: IsoDateTime | None = None,
+    since: Annotated[IsoDateTime | None, Query(description="Learned at or after this time, "
+                                               "with its time zone (…Z or …%2B02:00).")] = None,
+    until: Annotated[IsoDateTime | None, Query(description="Learned at or before this time, "
+                                               "with its time zone.")] = None,
     limit: Annotated[int, Query(ge=1, le=100_000)] = 10_000,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> list[TuplePublic]:
@@ -54,7 +56,7 @@ def import_tuples(body: TupleImport, svc: ServiceDep, who: Operator, idem: IdemK
 
 
 @router.post("/tuples/{tuple_id}/discard", name="discard_tuple")
-def discard_tuple(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def discard_tuple(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                   tuple_id: TupleId) -> TuplePublic:
     """Stop using a tuple (it is kept, and can be restored)."""
     return svc.set_tuple_active(tuple_id, active=False, reason=body.reason, actor=who.actor,
@@ -62,7 +64,7 @@ def discard_tuple(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
 
 
 @router.post("/tuples/{tuple_id}/restore", name="restore_tuple")
-def restore_tuple(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
+def restore_tuple(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                   tuple_id: TupleId) -> TuplePublic:
     return svc.set_tuple_active(tuple_id, active=True, reason=body.reason, actor=who.actor,
                                 idem=idem)
@@ -71,13 +73,11 @@ def restore_tuple(body: ReasonIn, svc: ServiceDep, who: Operator, idem: IdemKey,
 @router.get("/mappings/{mapping_id}/function", name="get_change_function")
 def get_change_function(
     svc: ServiceDep, _who: Viewer, mapping_id: MappingId,
-    at: Annotated[IsoDateTime | None, Query(description="As it stood then (default: now).")] = None,
+    at: Annotated[IsoDateTime | None, Query(description="As it stood then (default: now); "
+                                            "with its time zone, e.g. 2024-05-01T12:00:00Z.")
+                  ] = None,
     points: Annotated[int, Query(ge=2, le=5000)] = 200,
 ) -> ChangeFunctionPublic:
     """The change function sampled for plots: s = f(x) over the range, and its inverse."""
-    if at is not None and at.tzinfo is None:
-        from datetime import UTC
-
-        at = at.replace(tzinfo=UTC)
     return svc.change_function(mapping_id, at=at, points=points)
 
