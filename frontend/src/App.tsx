@@ -1,8 +1,8 @@
 import { useCallback, useEffect, useState } from "react";
-import { api, ApiError, getToken, messageOf, onUnauthorized, setToken, type WhoAmI } from "./api/client";
+import { allMappings, api, ApiError, getToken, messageOf, onUnauthorized, setToken, type WhoAmI } from "./api/client";
 import { stream } from "./api/events";
 import { Notice } from "./components/ui";
-import { viewUrl } from "./config";
+import { rememberView, viewAddress } from "./config";
 import { PendingProvider, usePending } from "./guidance";
 import { go, SessionContext, useResource, useRoute, useStreamStatus } from "./hooks";
 import { GuidancePage, instruction } from "./pages/GuidancePage";
@@ -177,8 +177,14 @@ function Shell({ who, onSignOut, onSignIn }: { who: WhoAmI; onSignOut: () => voi
 
 function ViewLink() {
   const [up, setUp] = useState<boolean | null>(null);
+  const [, setChoice] = useState(0); // re-read the remembered address after Keep / Forget
   const info = useResource((signal) => api("get_info", { signal }), []);
-  const target = viewUrl(info.data?.view_url);
+  const view = viewAddress(info.data?.view_url);
+  const target = view.url;
+  const choose = (url: string | null) => {
+    rememberView(url);
+    setChoice((n) => n + 1);
+  };
   useEffect(() => {
     let stop = false;
     const probe = () =>
@@ -193,23 +199,52 @@ function ViewLink() {
     };
   }, [target]);
   return (
-    <a
-      href={target}
-      target="_blank"
-      rel="noopener"
-      data-nav=""
-      data-testid="view-link"
-      className={up === false ? "off" : ""}
-      title={up === false ? `The 3D view of the simulated cell does not answer at ${target} (start it with: python -m sim.view)` : `Open the 3D view of the simulated cell (${target})`}
-    >
-      3D view of the cell ↗{up === false && <span className="small"> (not running)</span>}
-    </a>
+    <>
+      <a
+        href={target}
+        target="_blank"
+        rel="noopener"
+        data-nav=""
+        data-testid="view-link"
+        className={up === false ? "off" : ""}
+        title={up === false ? `The 3D view of the simulated cell does not answer at ${target} (start it with: python -m sim.view)` : `Open the 3D view of the simulated cell (${target})`}
+      >
+        3D view of the cell ↗{up === false && <span className="small"> (not running)</span>}
+      </a>
+      {view.asked && view.asked !== view.remembered && (
+        <button
+          className="btn small link"
+          data-nav=""
+          data-testid="view-keep"
+          onClick={() => choose(view.asked)}
+          title={`This page's address says the 3D view is at ${view.asked}; that holds for this page only. Keep it for this browser from now on.`}
+        >
+          Keep this 3D-view address
+        </button>
+      )}
+      {view.asked === "" && view.remembered && (
+        <button
+          className="btn small link"
+          data-nav=""
+          data-testid="view-forget"
+          onClick={() => choose(null)}
+          title={`This page leaves out the 3D-view address remembered in this browser (${view.remembered}). Forget it for good.`}
+        >
+          Forget the remembered 3D-view address
+        </button>
+      )}
+      {view.refused && (
+        <span className="small muted" data-testid="view-refused" title={`view=${view.refused} in this page's address is not an http(s) address`}>
+          (view= ignored: not an http(s) address)
+        </span>
+      )}
+    </>
   );
 }
 
 function FreshSteps({ onGuidancePage }: { onGuidancePage: boolean }) {
   const { fresh, dismiss } = usePending();
-  const mappings = useResource((signal) => api("list_mappings", { signal }), [fresh.length]);
+  const mappings = useResource((signal) => allMappings({ signal }), [fresh.length]);
   if (!fresh.length || onGuidancePage) return null;
   const first = fresh[0];
   const name = mappings.data?.find((m) => m.id === first.mapping_id)?.name;

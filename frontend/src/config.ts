@@ -1,24 +1,61 @@
 // Small run-time configuration, without a rebuild.
 //
 // The 3D view of the simulated cell (sim/view.py) runs on its own port. Its address is, in order:
-//   1. `?view=http://host:8080` in the app's address (remembered in this browser),
+//   1. `?view=http://host:8080` in the app's address, for that page load only,
 //   2. what the service says (`GET /api/v1/info` → `view_url`; `make run` sets it),
-//   3. what was remembered from an earlier `?view=`,
+//   3. an address remembered in this browser,
 //   4. http://<the host this page came from>:8080.
-// `?view=` with an empty value forgets a remembered address.
+// A `?view=` never changes this browser's setting by itself: a link someone sends must not
+// repoint the 3D-view link for good. Beside the link, "Keep" remembers the `?view=` address in
+// this browser; `?view=` with nothing after it leaves the remembered address out for that page
+// load and offers "Forget". Only http: and https: addresses are used (anything else is ignored
+// and said so).
 const VIEW_KEY = "changecal.view";
 
-function fromAddress(): string | null {
-  const params = new URLSearchParams(window.location.search);
-  if (!params.has("view")) return null;
-  const v = params.get("view")?.trim() ?? "";
+export interface ViewAddress {
+  /** Where the link points on this page load. */
+  url: string;
+  /** The `?view=` of this page's address ("" asks to forget the remembered address); null: none. */
+  asked: string | null;
+  /** The address remembered in this browser, if any. */
+  remembered: string | null;
+  /** A `?view=` that is not an http(s) address, ignored. */
+  refused: string | null;
+}
+
+function httpAddress(v: string): boolean {
   try {
-    if (v) localStorage.setItem(VIEW_KEY, v);
+    return ["http:", "https:"].includes(new URL(v).protocol);
+  } catch {
+    return false;
+  }
+}
+
+function fromAddress(): { asked: string | null; refused: string | null } {
+  const params = new URLSearchParams(window.location.search);
+  if (!params.has("view")) return { asked: null, refused: null };
+  const v = params.get("view")?.trim() ?? "";
+  if (v && !httpAddress(v)) return { asked: null, refused: v };
+  return { asked: v, refused: null };
+}
+
+function remembered(): string | null {
+  try {
+    const saved = localStorage.getItem(VIEW_KEY);
+    return saved && httpAddress(saved) ? saved : null;
+  } catch {
+    return null; // storage disabled
+  }
+}
+
+/** Remember `url` as this browser's 3D-view address (null: forget it); the user's choice only. */
+export function rememberView(url: string | null): void {
+  try {
+    if (url) localStorage.setItem(VIEW_KEY, url);
     else localStorage.removeItem(VIEW_KEY);
   } catch {
     /* storage disabled */
   }
-  return v || null;
 }
 
 /** The service's view address, as seen from this browser: a loopback or 0.0.0.0 host becomes ours. */
@@ -35,16 +72,17 @@ function fromService(serviceUrl: string | null | undefined): string | null {
   }
 }
 
+export function viewAddress(serviceUrl?: string | null): ViewAddress {
+  const { asked, refused } = fromAddress();
+  const saved = remembered();
+  const url =
+    asked ||
+    fromService(serviceUrl) ||
+    (asked === "" ? null : saved) ||
+    `${window.location.protocol}//${window.location.hostname || "127.0.0.1"}:8080/`;
+  return { url, asked, remembered: saved, refused };
+}
+
 export function viewUrl(serviceUrl?: string | null): string {
-  const explicit = fromAddress();
-  if (explicit) return explicit;
-  const service = fromService(serviceUrl);
-  if (service) return service;
-  try {
-    const saved = localStorage.getItem(VIEW_KEY);
-    if (saved) return saved;
-  } catch {
-    /* storage disabled */
-  }
-  return `${window.location.protocol}//${window.location.hostname || "127.0.0.1"}:8080/`;
+  return viewAddress(serviceUrl).url;
 }

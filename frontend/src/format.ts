@@ -114,11 +114,20 @@ export function median(values: number[]): number | null {
   return v.length % 2 ? v[mid] : (v[mid - 1] + v[mid]) / 2;
 }
 
-/** Parse a number as a person types it ("1,5" or "1.5"); the raw text when it is not one. */
+/** A plain decimal number, optionally signed and with an exponent: "-3.5", "+2", ".5", "1e-3". */
+const DECIMAL = /^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$/;
+
+/** Whether `text` is exactly a plain decimal number (nothing around it). */
+export const isPlainDecimal = (text: string): boolean => DECIMAL.test(text);
+
+/** Parse a number as a person types it ("1,5" or "1.5", "−2" with a minus sign); the raw text
+ * when it is not a plain decimal number. JavaScript's Number() would also read "0x10" as 16,
+ * "0b1" as 1 and "Infinity", which nobody means in a form or a CSV file. */
 export function parseNumber(text: string): number | string | undefined {
   const t = text.trim();
   if (t === "") return undefined;
-  const n = Number(t.replace(/,/, ".").replace(/−/g, "-"));
+  const plain = t.replace(/,/, ".").replace(/−/g, "-");
+  const n = DECIMAL.test(plain) ? Number(plain) : NaN;
   return Number.isFinite(n) ? n : t;
 }
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from tests.e2e.cell import attempt, table2
+from tests.e2e.conftest import wait_js
 
 BAD_CSV = """x,s,note
 -200,62.5,datasheet 10 cm
@@ -92,5 +93,53 @@ def test_import_seed_tuples_with_row_errors_then_export_csv_and_json(ui, post, a
 
     # The curve uses the seeds at once.
     page.get_by_role("tab", name="Change function").click()
-    page.wait_for_function("document.querySelector('[data-testid=function-tab]')?.dataset.active === '7'")
+    wait_js(page, "document.querySelector('[data-testid=function-tab]')?.dataset.active === '7'")
     ui.shot("04-function-with-seeds")
+
+
+# JavaScript's Number() reads all of these as numbers (16, 1, 7, Infinity, 0 for a blank);
+# in a CSV file they are typos or another program's notation
+NOT_NUMBERS_CSV = """x,s,note
+0x10,5,hexadecimal
+16,0b1,binary
+0o7,5,octal
+1e,5,exponent without digits
+Infinity,5,infinite
+-Infinity,5,infinite
+1_000,5,digit separator
+ ,5,blank
+-3.5,1.2e1,fine
++2,.5,fine
+1e2,-4E-1,fine
+"""
+
+
+def test_import_takes_only_plain_decimal_numbers(ui, post, api) -> None:
+    page = ui.page
+    d, _ = table2(post)
+    ui.open(f"mappings/{d['id']}/data")
+    page.get_by_test_id("import-text").fill(NOT_NUMBERS_CSV)
+    page.get_by_test_id("import-check").click()
+    preview = page.get_by_test_id("import-preview")
+    preview.get_by_text("8 of 11 rows need a change").wait_for()
+    rows = preview.locator("[data-import-row]")
+    checks = [rows.nth(i).locator("td").last.inner_text() for i in range(rows.count())]
+    expected = ["x: “0x10” is not a number", "s: “0b1” is not a number",
+                "x: “0o7” is not a number", "x: “1e” is not a number",
+                "x: “Infinity” is not a number", "x: “-Infinity” is not a number",
+                "x: “1_000” is not a number", "x: missing"]
+    for check, problem in zip(checks, expected, strict=False):
+        assert check.startswith(problem), (check, problem)
+    assert all("✓" in c for c in checks[8:]), checks
+    assert page.get_by_test_id("import-go").is_disabled()
+    ui.shot("05-import-not-numbers")
+
+    # the plain decimal ones, alone, are read as written
+    fine = "x,s,note\n" + "".join(NOT_NUMBERS_CSV.splitlines(keepends=True)[9:])
+    page.get_by_test_id("import-text").fill(fine)
+    page.get_by_test_id("import-check").click()
+    preview.get_by_text("All 3 rows are fine").wait_for()
+    page.get_by_test_id("import-go").click()
+    page.get_by_test_id("import-result").wait_for()
+    tuples = api.get(f"/mappings/{d['id']}/tuples").json()
+    assert [(t["x"], t["s"]) for t in tuples] == [(-3.5, 12.0), (2.0, 0.5), (100.0, -0.4)]

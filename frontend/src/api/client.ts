@@ -195,3 +195,21 @@ export function messageOf(err: unknown): string {
   if (err instanceof Error) return err.message;
   return String(err);
 }
+
+/** The service's largest page of a list route that pages with `limit` and `offset`. */
+export const PAGE_LIMIT = 1000;
+
+/** Every item of a paged list: pages of PAGE_LIMIT until one comes back shorter. */
+export async function allPages<T>(page: (query: { limit: number; offset: number }) => Promise<T[]>): Promise<T[]> {
+  const out: T[] = [];
+  for (;;) {
+    const rows = await page({ limit: PAGE_LIMIT, offset: out.length });
+    out.push(...rows);
+    if (rows.length < PAGE_LIMIT) return out;
+  }
+}
+
+/** Every mapping (`GET /mappings` answers 100 a page by default). */
+export function allMappings(args: { includeDeleted?: boolean; signal?: AbortSignal } = {}): Promise<Mapping[]> {
+  return allPages((q) => api("list_mappings", { query: { ...q, include_deleted: args.includeDeleted }, signal: args.signal }));
+}

@@ -255,7 +255,11 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List Events */
+        /**
+         * List Events
+         * @description Everything that changed, on every mapping; the API tokens' events (their names and
+         *     roles) are shown to admins only.
+         */
         get: operations["list_events"];
         put?: never;
         post?: never;
@@ -275,6 +279,10 @@ export interface paths {
         /**
          * Stream Events
          * @description Server-sent events of every change, as they are written (by any service process).
+         *
+         *     One poller per process reads the event log for all streams. A stream ends when its API
+         *     token is revoked (reconnecting then is a 401) or when the client falls far behind (it
+         *     resumes with `Last-Event-ID`). Token events are streamed to admins only.
          */
         get: operations["stream_events"];
         put?: never;
@@ -294,7 +302,8 @@ export interface paths {
         };
         /**
          * List Pending Steps
-         * @description Guidance and confirmation steps waiting for a person, oldest first.
+         * @description Guidance and confirmation steps waiting for a person, oldest first, a page at a time
+         *     (attempts that wait longer than `attempt_timeout_hours` are cancelled and leave it).
          */
         get: operations["list_pending_steps"];
         put?: never;
@@ -335,7 +344,7 @@ export interface paths {
         /**
          * Get Info
          * @description What the browser app needs before sign-in: whether tokens are required, where the
-         *     simulated cell's 3D view runs (no token needed).
+         *     simulated cell's 3D view runs (no token needed, and no database query).
          */
         get: operations["get_info"];
         put?: never;
@@ -391,7 +400,7 @@ export interface paths {
         put?: never;
         /**
          * Observe Loop
-         * @description The readings after the last move; returns the next relative move, or done.
+         * @description The readings after move `after_move`; returns the next relative move, or done.
          */
         post: operations["observe_loop"];
         delete?: never;
@@ -407,7 +416,11 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List Mappings */
+        /**
+         * List Mappings
+         * @description Mappings by id, oldest first; page with `limit` and `offset` (a page shorter than
+         *     `limit` is the last).
+         */
         get: operations["list_mappings"];
         put?: never;
         /**
@@ -560,6 +573,12 @@ export interface paths {
         /**
          * Start Loop
          * @description Start with the first readings; returns the first relative move (or done).
+         *
+         *     `move` is relative and signed like the displacement it corrects: after the cumulative
+         *     correction c (`correction`) the signal reads f(x* − c), x* being the part's displacement
+         *     from the reference; a move of +Δ takes Δ out of it. A robot carrying the part back (the
+         *     paper's gripped rod) moves the part by −`move`; one moving its tool to meet the part moves
+         *     it by +`move`. Aligned, `correction` ≈ x*.
          */
         post: operations["start_loop"];
         delete?: never;
@@ -637,7 +656,10 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List References */
+        /**
+         * List References
+         * @description Every reference recorded for the mapping, oldest first.
+         */
         get: operations["list_references"];
         put?: never;
         post?: never;
@@ -738,7 +760,10 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List Tokens */
+        /**
+         * List Tokens
+         * @description Every token, revoked ones included, oldest first.
+         */
         get: operations["list_tokens"];
         put?: never;
         /**
@@ -875,6 +900,11 @@ export interface components {
             guidance: components["schemas"]["Guidance"] | null;
             /** Id */
             id: number;
+            /**
+             * Ignored Channels
+             * @description Channels in the request's readings that this mapping does not read: ignored (so one readings dict of the cell can go to every mapping). Set in the answer to the request that sent them.
+             */
+            ignored_channels?: string[];
             /** Mapping Id */
             mapping_id: number;
             /**
@@ -1248,6 +1278,11 @@ export interface components {
              * @description Expected error of x_est in the mapping's unit.
              */
             expected_error: number;
+            /**
+             * Ignored Channels
+             * @description Channels in the request's readings that this mapping does not read: ignored (so one readings dict of the cell can go to every mapping). Set in the answer to the request that sent them.
+             */
+            ignored_channels?: string[];
             /** Mapping Id */
             mapping_id: number;
             /**
@@ -1433,7 +1468,7 @@ export interface components {
             actor: string;
             /**
              * Correction
-             * @description Cumulative correction applied once `move` is made.
+             * @description Cumulative correction applied once `move` is made. The cumulative correction c (the sum of the moves, same sign as `move`); once aligned it is the part's displacement x* from the reference as the loop measured it.
              */
             correction: number;
             /**
@@ -1450,15 +1485,25 @@ export interface components {
             finished_at: string | null;
             /** Id */
             id: number;
+            /**
+             * Ignored Channels
+             * @description Channels in the request's readings that this mapping does not read: ignored (so one readings dict of the cell can go to every mapping). Set in the answer to the request that sent them.
+             */
+            ignored_channels?: string[];
             /** Mapping Id */
             mapping_id: number;
             /** Message */
             message: string | null;
             /**
              * Move
-             * @description The relative move to make now; null when done.
+             * @description The relative move to make now; null when done. A relative move, in the mapping's unit along its coordinate: the change Δ = c_{k+1} − c_k of the correction c that the robot applies, from where it stands, not a position. Sign: after the cumulative correction c the signal reads f(x* − c), x* being the part's displacement from the reference (the x of the tuples) when the loop began; a move of +Δ takes Δ out of that displacement, so a part displaced by +5 gets moves that add up to +5. A robot that carries the part back towards the reference pose (the paper's gripped rod) therefore moves the part by −Δ along the coordinate; one that moves its tool or sensors to meet the part moves them by +Δ.
              */
             move: number | null;
+            /**
+             * Move Number
+             * @description The number of `move` (1 for the first): send it back as `after_move` with the readings taken after making it; null when done.
+             */
+            move_number?: number | null;
             /** Moves */
             moves: number;
             /**
@@ -1502,6 +1547,35 @@ export interface components {
              */
             updated_at: string;
         };
+        /**
+         * LoopReadingsIn
+         * @description The readings taken after making one move of a corrective loop.
+         */
+        LoopReadingsIn: {
+            /**
+             * After Move
+             * @description The number of the move these readings were taken after: the loop's `move_number` in the answer that gave the move (1 after the first move). A reading for a move the loop has moved past (a second post of one reading, or a lost answer retried without an Idempotency-Key) is a 409, so that one robot move is never counted twice.
+             */
+            after_move: number;
+            /**
+             * Readings
+             * @description Raw readings by channel name: one number, or a list of 1 to 100 readings of the channel (combined robustly by the service), e.g. {"sensor1": [512, 509, 515], "sensor2": 498}.
+             * @example {
+             *       "sensor1": 512,
+             *       "sensor2": 498
+             *     }
+             * @example {
+             *       "sensor1": [
+             *         512,
+             *         509,
+             *         515
+             *       ]
+             *     }
+             */
+            readings: {
+                [key: string]: number | number[];
+            };
+        };
         /** LoopStepPublic */
         LoopStepPublic: {
             /**
@@ -1509,13 +1583,19 @@ export interface components {
              * Format: date-time
              */
             at: string;
-            /** Correction */
+            /**
+             * Correction
+             * @description The cumulative correction c_k at which this reading was taken (0 for the first). The cumulative correction c (the sum of the moves, same sign as `move`); once aligned it is the part's displacement x* from the reference as the loop measured it.
+             */
             correction: number;
             /** K */
             k: number;
             /** Method */
             method: string | null;
-            /** Move */
+            /**
+             * Move
+             * @description The move answered after this reading (null: the loop ended here). A relative move, in the mapping's unit along its coordinate: the change Δ = c_{k+1} − c_k of the correction c that the robot applies, from where it stands, not a position. Sign: after the cumulative correction c the signal reads f(x* − c), x* being the part's displacement from the reference (the x of the tuples) when the loop began; a move of +Δ takes Δ out of that displacement, so a part displaced by +5 gets moves that add up to +5. A robot that carries the part back towards the reference pose (the paper's gripped rod) therefore moves the part by −Δ along the coordinate; one that moves its tool or sensors to meet the part moves them by +Δ.
+             */
             move: number | null;
             /** Reading */
             reading: number;
@@ -2529,7 +2609,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -2540,15 +2620,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2589,7 +2660,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -2613,7 +2684,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -2633,6 +2704,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2697,7 +2777,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -2717,6 +2797,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2777,7 +2866,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -2861,7 +2950,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -2881,6 +2970,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2921,7 +3019,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -2945,7 +3043,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -2965,6 +3063,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3029,7 +3136,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3049,6 +3156,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3109,7 +3225,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3120,15 +3236,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3171,7 +3278,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["SensorResetIn"];
             };
@@ -3195,7 +3302,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3215,6 +3322,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3257,7 +3373,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -3281,7 +3397,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3301,6 +3417,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3341,7 +3466,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -3365,7 +3490,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3385,6 +3510,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3425,7 +3559,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -3449,7 +3583,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3469,6 +3603,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3528,26 +3671,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3608,7 +3733,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3617,17 +3742,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description Unknown id */
+            /** @description No mapping with that `mapping_id` */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3637,6 +3753,15 @@ export interface operations {
             };
             /** @description Invalid input; `errors` names each field */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too many open streams for this credential, or in all */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3658,7 +3783,9 @@ export interface operations {
     list_pending_steps: {
         parameters: {
             query?: {
+                limit?: number;
                 mapping_id?: number | null;
+                offset?: number;
             };
             header?: never;
             path?: never;
@@ -3684,26 +3811,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3751,51 +3860,6 @@ export interface operations {
                     };
                 };
             };
-            /** @description No or unknown API token */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The token's role does not allow this */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Invalid input; `errors` names each field */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
             /** @description Database unavailable; retry (see Retry-After) */
             503: {
                 headers: {
@@ -3823,60 +3887,6 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ServiceInfo"];
-                };
-            };
-            /** @description No or unknown API token */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The token's role does not allow this */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Invalid input; `errors` names each field */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Database unavailable; retry (see Retry-After) */
-            503: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
                 };
             };
         };
@@ -3911,7 +3921,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -3922,15 +3932,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3971,7 +3972,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -3995,7 +3996,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4015,6 +4016,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4057,7 +4067,7 @@ export interface operations {
         };
         requestBody: {
             content: {
-                "application/json": components["schemas"]["ReadingsIn"];
+                "application/json": components["schemas"]["LoopReadingsIn"];
             };
         };
         responses: {
@@ -4079,7 +4089,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4099,6 +4109,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4129,7 +4148,15 @@ export interface operations {
     list_mappings: {
         parameters: {
             query?: {
+                /** @description Only the mappings of this cell, exactly as stored. */
+                cell?: string | null;
                 include_deleted?: boolean;
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Only the mapping of this name, exactly as stored (case included; surrounding spaces and Unicode normalisation as when it was named). */
+                name?: string | null;
+                /** @description Skip this many first. */
+                offset?: number;
             };
             header?: never;
             path?: never;
@@ -4155,26 +4182,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4236,17 +4245,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4256,6 +4256,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4313,7 +4322,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4324,15 +4333,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4393,7 +4393,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4453,7 +4453,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["MappingUpdate"];
             };
@@ -4477,7 +4477,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4497,6 +4497,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4557,7 +4566,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4568,15 +4577,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4640,7 +4640,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4660,6 +4660,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4689,7 +4698,12 @@ export interface operations {
     };
     list_drift_episodes: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Skip this many first. */
+                offset?: number;
+            };
             header?: never;
             path: {
                 /** @description The mapping's id. */
@@ -4717,7 +4731,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4728,15 +4742,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4798,7 +4803,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4818,6 +4823,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4880,7 +4894,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4891,15 +4905,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4930,7 +4935,7 @@ export interface operations {
     get_change_function: {
         parameters: {
             query?: {
-                /** @description As it stood then (default: now). */
+                /** @description As it stood then (default: now); with its time zone, e.g. 2024-05-01T12:00:00Z. */
                 at?: string | null;
                 points?: number;
             };
@@ -4961,7 +4966,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -4972,15 +4977,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5041,7 +5037,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5052,15 +5048,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5124,7 +5111,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5144,6 +5131,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5201,7 +5197,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5212,15 +5208,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5285,7 +5272,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5305,6 +5292,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5369,7 +5365,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5389,6 +5385,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5418,7 +5423,12 @@ export interface operations {
     };
     list_references: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Skip this many first. */
+                offset?: number;
+            };
             header?: never;
             path: {
                 /** @description The mapping's id. */
@@ -5446,7 +5456,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5457,15 +5467,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5523,7 +5524,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5534,15 +5535,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5576,8 +5568,10 @@ export interface operations {
                 active?: boolean | null;
                 limit?: number;
                 offset?: number;
+                /** @description Learned at or after this time, with its time zone (…Z or …%2B02:00). */
                 since?: string | null;
                 source?: components["schemas"]["TupleSource"] | null;
+                /** @description Learned at or before this time, with its time zone. */
                 until?: string | null;
             };
             header?: never;
@@ -5607,7 +5601,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5618,15 +5612,6 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5691,7 +5676,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5711,6 +5696,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5775,7 +5769,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -5795,6 +5789,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5842,65 +5845,16 @@ export interface operations {
                     };
                 };
             };
-            /** @description No or unknown API token */
-            401: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The token's role does not allow this */
-            403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Invalid input; `errors` names each field */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Database unavailable; retry (see Retry-After) */
-            503: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
         };
     };
     list_tokens: {
         parameters: {
-            query?: never;
+            query?: {
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Skip this many first. */
+                offset?: number;
+            };
             header?: never;
             path?: never;
             cookie?: never;
@@ -5925,26 +5879,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6003,17 +5939,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6023,6 +5950,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6079,7 +6015,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -6139,7 +6075,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -6163,7 +6099,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -6183,6 +6119,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6223,7 +6168,7 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody: {
+        requestBody?: {
             content: {
                 "application/json": components["schemas"]["ReasonIn"];
             };
@@ -6247,7 +6192,7 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
                 headers: {
                     [name: string]: unknown;
@@ -6267,6 +6212,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6321,35 +6275,8 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
-            /** @description The token's role does not allow this */
+            /** @description The token's role does not allow this, or a write from another site's page */
             403: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Unknown id */
-            404: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description The step does not fit the current state */
-            409: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["ErrorBody"];
-                };
-            };
-            /** @description Invalid input; `errors` names each field */
-            422: {
                 headers: {
                     [name: string]: unknown;
                 };

@@ -1,7 +1,7 @@
 import { useState } from "react";
 import { api, ApiError, messageOf, type Mapping, type TupleCreate } from "../api/client";
 import { Explain, Notice, WriteButton } from "../components/ui";
-import { parseNumber, qty, sig, unitSymbol } from "../format";
+import { isPlainDecimal, parseNumber, qty, sig, unitSymbol } from "../format";
 import { roleNeeded, useCan } from "../hooks";
 
 // ------------------------------------------------------------------ CSV
@@ -39,10 +39,19 @@ export function parseCsv(text: string): string[][] {
   return rows.filter((r) => r.some((c) => c.trim() !== ""));
 }
 
+/** A text that a spreadsheet would run as a formula (OWASP's list: it starts with = + - @, a
+ * tab or a carriage return), unless it is exactly a plain number such as "-3.5". */
+function formulaLike(s: string): boolean {
+  return /^[=+\-@\t\r]/.test(s) && !isPlainDecimal(s);
+}
+
 function csvCell(v: unknown): string {
   if (v === null || v === undefined) return "";
-  const s = typeof v === "object" ? JSON.stringify(v) : String(v);
-  return /[",\n\r]/.test(s) ? `"${s.replace(/"/g, '""')}"` : s;
+  let s = typeof v === "object" ? JSON.stringify(v) : String(v);
+  // A note like =HYPERLINK(…) or @SUM(…) is written as text: a leading ' makes a spreadsheet show
+  // it instead of running it (numbers, which are not text, stay numbers).
+  if (typeof v !== "number" && formulaLike(s)) s = `'${s}`;
+  return /[",\n\r\t]/.test(s) ? `"${s.replace(/"/g, '""')}"` : s;
 }
 
 export function toCsv(header: string[], rows: unknown[][]): string {
@@ -143,7 +152,7 @@ function numberCell(text: string, what: string, local: string[]): number | undef
   const v = parseNumber(text ?? "");
   if (v === undefined) return undefined;
   if (typeof v === "number") return v;
-  local.push(`${what}: “${v}” is not a number`);
+  local.push(`${what}: “${v}” is not a number (write a plain decimal number, e.g. -3.5 or 1.2e3)`);
   return undefined;
 }
 

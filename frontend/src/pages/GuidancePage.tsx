@@ -1,5 +1,5 @@
 import { useState } from "react";
-import { api, messageOf, type ApiEvent, type Attempt, type GuidanceStep, type Mapping } from "../api/client";
+import { allMappings, api, messageOf, type ApiEvent, type Attempt, type GuidanceStep, type Mapping } from "../api/client";
 import { Explain, Loading, Notice, WriteButton } from "../components/ui";
 import { ago, qty, when } from "../format";
 import { usePending } from "../guidance";
@@ -62,7 +62,7 @@ interface Answered {
 export function GuidancePage() {
   const { steps, loaded, reload, sound, setSound, fresh } = usePending();
   const freshIds = new Set(fresh.map((s) => s.id));
-  const mappings = useResource((signal) => api("list_mappings", { query: { include_deleted: true }, signal }), []);
+  const mappings = useResource((signal) => allMappings({ includeDeleted: true, signal }), []);
   const [answered, setAnswered] = useState<Answered[]>([]);
   const byId = new Map((mappings.data ?? []).map((m) => [m.id, m]));
 

@@ -1,4 +1,4 @@
-import { api, messageOf, type ChangeFunction, type Mapping, type Stats } from "../api/client";
+import { allMappings, api, messageOf, type ChangeFunction, type Mapping, type Stats } from "../api/client";
 import { Loading, Notice, WriteButton } from "../components/ui";
 import { caseShort, coordinateLabel, median, num, pct, qty, when } from "../format";
 import { go, useLiveRefresh, useResource } from "../hooks";
@@ -10,7 +10,7 @@ interface Row {
 }
 
 async function load(signal: AbortSignal): Promise<Row[]> {
-  const mappings = await api("list_mappings", { signal });
+  const mappings = await allMappings({ signal });
   return Promise.all(
     mappings.map(async (m) => {
       const [fn, stats] = await Promise.all([

@@ -1,5 +1,5 @@
 import { useState } from "react";
-import { api, ApiError, messageOf, type LatestReadings, type Mapping } from "../api/client";
+import { allPages, api, ApiError, messageOf, type LatestReadings, type Mapping } from "../api/client";
 import { ago, coordinateLabel, num, parseNumber, qty, unitSymbol, when } from "../format";
 import { useCan, useNow, useResource } from "../hooks";
 import { Field, Notice, WriteButton } from "../components/ui";
@@ -151,7 +151,7 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
 
 export function ReferenceHistory({ mapping }: { mapping: Mapping }) {
   const refs = useResource(
-    (signal) => api("list_references", { path: { mapping_id: mapping.id }, signal }),
+    (signal) => allPages((query) => api("list_references", { path: { mapping_id: mapping.id }, query, signal })),
     [mapping.id, mapping.revision],
   );
   if (!refs.data?.length) return <p className="muted">No reference recorded yet.</p>;
