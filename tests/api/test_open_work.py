@@ -3,6 +3,8 @@ change of the mapping's signal or cell, or its deletion, ends them with a reason
 
 from __future__ import annotations
 
+import pytest
+
 from tests.api.conftest import API, distance_signal, post, rotation_signal
 
 
@@ -98,3 +100,19 @@ def test_deleting_a_mapping_ends_its_running_loop(client, rotation):
                     json={**loop_readings(8.0 - loop["move"]), "after_move": 1})
     assert r.status_code == 409
     assert client.get(f"{API}/mappings/{rotation['id']}/tuples").json() == []
+
+
+def test_a_new_reference_does_not_change_a_running_loops_signal(client, rotation):
+    """A loop pins the reference it started with: recording another (s_ref 12 counts away) while
+    it runs changes nothing of its steps; the loop's tuples stay relative to its reference."""
+    loop = post(client, f"/mappings/{rotation['id']}/loops", loop_readings(8.0))
+    body = {**loop_readings(8.0 - loop["move"]), "after_move": 1}
+    post(client, f"/mappings/{rotation['id']}/reference",
+         {"position": 0.0, "readings": {"sensor1": 312.0, "sensor2": 300.0}})
+    step = post(client, f"/loops/{loop['id']}/readings", body)
+    assert step["status"] in ("running", "aligned")
+    # relative to the loop's own s_ref (0), not to the new one (12): 12 counts would show
+    assert step["steps"][-1]["reading"] == pytest.approx(rotation_signal(8.0 - loop["move"]),
+                                                         abs=1e-9)
+    assert step["reference_id"] == loop["reference_id"] != client.get(
+        f"{API}/mappings/{rotation['id']}").json()["reference"]["id"]

@@ -65,6 +65,8 @@ export function GuidancePage() {
   const mappings = useResource((signal) => allMappings({ includeDeleted: true, signal }), []);
   const [answered, setAnswered] = useState<Answered[]>([]);
   const byId = new Map((mappings.data ?? []).map((m) => [m.id, m]));
+  // the queue comes a page at a time (the oldest first); the mappings count what waits in all
+  const waiting = (mappings.data ?? []).reduce((n, m) => n + (m.deleted_at ? 0 : m.pending_steps), 0);
 
   // keep "what happened next" current: the attempt moves on as the controller reports
   useEvents(
@@ -105,6 +107,15 @@ export function GuidancePage() {
           <span data-testid="no-steps">When the robot needs a person, the step appears here at once, with a sound.</span>
         </Notice>
       ) : (
+        <>
+        {waiting > steps.length && (
+          <Notice kind="warn" title={`The oldest ${steps.length} of ${waiting} steps`}>
+            <span data-testid="more-steps">
+              Answer these first; the next ones appear as these are answered. Attempts that wait longer than the service's timeout are cancelled by
+              themselves.
+            </span>
+          </Notice>
+        )}
         <ol className="step-list" data-testid="pending-steps">
           {steps.map((st) => (
             <StepCard
@@ -122,6 +133,7 @@ export function GuidancePage() {
             />
           ))}
         </ol>
+        </>
       )}
 
       {answered.length > 0 && (
