@@ -236,7 +236,8 @@ function LoopItem({ l, unit, noise }: { l: Loop; unit: string; noise: number }) 
         <span className="muted">
           {when(l.created_at)} · {l.actor}
         </span>
-        {l.status === "aligned" && l.moves <= 1 && <span className="tag ok">single motion</span>}
+        {l.status === "aligned" && l.moves === 0 && <span className="tag ok">no move needed</span>}
+        {l.status === "aligned" && l.moves === 1 && <span className="tag ok">single motion</span>}
       </div>
       <details>
         <summary>
