@@ -76,13 +76,16 @@ export function sourceInfo(key: string) {
   return SOURCES.find((s) => s.key === key) ?? { key, label: key, colour: "#555", help: "" };
 }
 
-export function when(iso: string | null | undefined): string {
+/** A moment with its date, always ("today" for today's): a history is read days later. */
+export function when(iso: string | null | undefined, now = new Date()): string {
   if (!iso) return "–";
   const d = new Date(iso);
-  const today = new Date();
+  if (Number.isNaN(d.getTime())) return "–";
   const time = d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit", second: "2-digit" });
-  if (d.toDateString() === today.toDateString()) return time;
-  return `${d.toLocaleDateString(undefined, { day: "numeric", month: "short" })} ${time}`;
+  if (d.toDateString() === now.toDateString()) return `today ${time}`;
+  const sameYear = d.getFullYear() === now.getFullYear();
+  const date = d.toLocaleDateString(undefined, sameYear ? { day: "numeric", month: "short" } : { day: "numeric", month: "short", year: "numeric" });
+  return `${date} ${time}`;
 }
 
 export function ago(iso: string | null | undefined, now = Date.now()): string {

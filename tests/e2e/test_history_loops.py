@@ -20,3 +20,4 @@ def test_a_loop_aligned_without_a_move_is_not_called_a_single_motion(ui, post):
     wait_js(ui.page, f"() => document.querySelector(\"[data-loop='{lp['id']}']\")")
     assert "no move needed" in item.inner_text()
     assert "single motion" not in item.inner_text()
+    assert "today " in item.inner_text()     # a time always comes with its day
