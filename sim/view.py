@@ -418,6 +418,13 @@ class PlotInput:
     curve_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     tuples: Sequence[tuple[float, float, str]] = ()  # (x, s, source), active ones
     unit: str = ""
+    signal_unit: str = ""  # the mapping's signal_unit, as the service says it ("" unread)
+
+
+def signal_axis(signal_unit: str) -> viser.uplot.Axis:
+    """The y axis of a change-function plot: the signal in the mapping's ``signal_unit`` (read
+    from the service), or without a unit until the service has been read."""
+    return viser.uplot.Axis(label=f"s: signal ({signal_unit})" if signal_unit else "s: signal")
 
 
 def plot_series(spec: PlotSpec) -> tuple[viser.uplot.Series, ...]:
@@ -723,7 +730,7 @@ class ServiceFeed:
             tuples = self._cc.tuples(mp.id, active=True)
             self._on_change(key, name, PlotInput(
                 lo=mp.range_lo, hi=mp.range_hi, curve_x=np.array(fn.curve.x),
-                curve_s=np.array(fn.curve.s), unit=mp.unit,
+                curve_s=np.array(fn.curve.s), unit=mp.unit, signal_unit=mp.signal_unit,
                 tuples=[(t.x, t.s, t.source) for t in tuples]))
             self._seen[key] = (name, mp.revision)
         distance = mappings.get(names.get("distance", ""))
@@ -867,7 +874,7 @@ def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[Plo
                 data, plot_series(spec), title=plot_title(runner.mapping_names()[spec.key]),
                 scales=plot_scales((spec.lo, spec.hi), y_range),
                 axes=(viser.uplot.Axis(label=spec.x_label),
-                      viser.uplot.Axis(label="s: signal (counts)")),
+                      signal_axis("" if service else "counts")),  # the fake cell: raw ADC
                 legend=viser.uplot.Legend(show=True, live=False), aspect=1.35)
         service_text = gui.add_markdown("Service: not read yet.")
     panel.dock_left()
@@ -936,6 +943,7 @@ class CellView:
                       if url else None)
         self._plot_lock = threading.Lock()
         self._y_ranges: dict[str, tuple[float, float]] = {}
+        self._signal_units: dict[str, str] = {}  # the y axis's unit, per plot
         # sensor 1's offset plot: fed by the scene loop (an execution ended) and the service feed
         self._offset_lock = threading.Lock()
         self._sensors: SensorFeed | None = None
@@ -1005,6 +1013,10 @@ class CellView:
             handle = self.gui.plots[key]
             handle.title = plot_title(name)
             handle.data = data
+            if inp.signal_unit and self._signal_units.get(key) != inp.signal_unit:
+                self._signal_units[key] = inp.signal_unit
+                spec = next(p for p in self.plots if p.key == key)
+                handle.axes = (viser.uplot.Axis(label=spec.x_label), signal_axis(inp.signal_unit))
             # Keep the y range steady: change it only when the data leave it, or when
             # they shrink to well inside it (an early wild estimate is forgotten).
             old = self._y_ranges.get(key)

@@ -67,6 +67,8 @@ class Mapping(Base):
     coordinate: Mapped[str] = mapped_column(String(40))
     unit: Mapped[str] = mapped_column(String(20))
     signal: Mapped[str] = mapped_column(String(500))
+    # The signal's unit (noise band, s_ref, readings), e.g. "N"; "counts" unless set.
+    signal_unit: Mapped[str] = mapped_column(String(20), default="counts", server_default="counts")
     noise_band: Mapped[float]
     motion_alters_signal: Mapped[bool] = mapped_column(Boolean)
     range_lo: Mapped[float]

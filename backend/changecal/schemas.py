@@ -173,7 +173,7 @@ def _valid_signal(v: str) -> str:
     try:
         canonical = parse_expression(v).canonical()
     except ExpressionError as exc:
-        raise ValueError(str(exc)) from None
+        raise exc.with_traceback(None) from None  # a ValueError: the 422 names its column
     return canonical if len(canonical) <= 500 else v
 
 
@@ -186,9 +186,9 @@ SignalText = Annotated[
 NoiseBand = Annotated[
     Number,
     Field(gt=0, description="Smallest change of the signal from the reference that counts as a "
-          "change, in sensor units (the paper's SNR)."),
+          "change, in the signal's unit (`signal_unit`; the paper's SNR)."),
 ]
-Slope = Annotated[Number, Field(description="Slope of the initial straight line, in sensor units "
+Slope = Annotated[Number, Field(description="Slope of the initial straight line, in signal units "
                                 "per task unit; never 0.", json_schema_extra={"not": {"const": 0}})]
 
 Tolerance = Annotated[
@@ -206,6 +206,20 @@ XUncertainty = Annotated[
 ]
 
 UnitText = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=20)]
+#: The signal's unit: the unit of the readings, the noise band and the reference signal ("N"
+#: for a force sensor, "V", "counts" for an ADC). Like a name (no control characters, not blank),
+#: 1 to 20 characters.
+SIGNAL_UNIT_MAX = 20
+DEFAULT_SIGNAL_UNIT = "counts"
+SignalUnit = Annotated[
+    str,
+    StringConstraints(min_length=1, max_length=SIGNAL_UNIT_MAX),
+    AfterValidator(names.clean),
+    Field(json_schema_extra={"pattern": names.NAME_PATTERN}),
+    Field(description="The signal's unit: what the readings, the noise band and the reference "
+          "signal are measured in, e.g. `N` for a force sensor, `V`, `counts` for an ADC (the "
+          "default). 1 to 20 characters.", examples=["N"]),
+]
 
 
 def _json_integer(v: Any) -> Any:
@@ -252,6 +266,7 @@ class MappingBase(Strict_):
     coordinate: Coordinate
     unit: UnitText | None = None
     signal: SignalText
+    signal_unit: SignalUnit = DEFAULT_SIGNAL_UNIT
     noise_band: NoiseBand
     motion_alters_signal: Bool
     range_lo: Number
@@ -292,6 +307,7 @@ class MappingUpdate(Strict_):
     coordinate: Coordinate = None  # type: ignore[assignment]
     unit: UnitText = None  # type: ignore[assignment]
     signal: SignalText = None  # type: ignore[assignment]
+    signal_unit: SignalUnit = None  # type: ignore[assignment]
     noise_band: NoiseBand = None  # type: ignore[assignment]
     motion_alters_signal: Bool = None  # type: ignore[assignment]
     range_lo: Number = None  # type: ignore[assignment]
@@ -459,6 +475,8 @@ class MappingPublic(BaseModel):
     coordinate: Coordinate
     unit: str
     signal: str
+    signal_unit: str = Field(description="The signal's unit (readings, noise band, "
+                             "s_ref), e.g. `N`.")
     channels: list[str]
     noise_band: float
     motion_alters_signal: bool
@@ -914,6 +932,35 @@ class ExecutionOutcome(BaseModel):
     tuples_dropped: int = 0
 
 
+class VerdictAdvice(BaseModel):
+    code: Literal["drift", "more_executions", "expected_error", "noise_band", "readings",
+                  "rate", "tolerance"] = Field(description="What the advice is about.")
+    message: str
+
+
+class VerdictPublic(BaseModel):
+    """Is the mapping good enough for its task, in task units against its tolerance."""
+
+    ready: bool = Field(description="At least `needed` of the last `window` executions within "
+                        "the tolerance, the expected error no larger than the tolerance, and no "
+                        "drift episode open.")
+    headline: str = Field(description="The verdict in one line, e.g. \"Ready: 20 of the last "
+                          "20 right first time (within ±10 mm); expected error ±3.1 mm\".")
+    within_means: str = Field(description="What counts as within the tolerance for this "
+                              "mapping (Case 1: right first time; Case 2: aligned with one "
+                              "move).")
+    window: int = Field(description="How many of the newest executions are judged.")
+    judged: int = Field(description="Executions in the window (fewer than `window`: not "
+                        "judged yet).")
+    within: int = Field(description="Of them, within the tolerance.")
+    needed: int = Field(description="Within the tolerance needed of a full window.")
+    expected_error: float | None = Field(description="The typical expected error of an "
+                                         "estimate (median over the signal range; task units).")
+    tolerance: float
+    unit: str
+    advice: list[VerdictAdvice] = Field(description="What to do, when not ready.")
+
+
 class StatsPublic(BaseModel):
     mapping_id: int
     kind: Literal["attempt", "loop"]
@@ -930,6 +977,8 @@ class StatsPublic(BaseModel):
                                        "drifted signal).")
     successes_with_dropped_tuples: int = 0
     outcomes: list[ExecutionOutcome]
+    verdict: VerdictPublic = Field(description="Is the mapping good enough for its task? "
+                                   "(docs/decisions.md, issue 13)")
 
 
 class EventPublic(BaseModel):
@@ -987,6 +1036,10 @@ class ServiceInfo(BaseModel):
 class ErrorItem(BaseModel):
     field: str
     message: str
+    column: int | None = Field(default=None, description="A signal expression's problem: "
+                               "where, counted from 1 (absent for other errors).")
+    length: int | None = Field(default=None, description="With column: how many characters "
+                               "the problem spans.")
 
 
 class ErrorBody(BaseModel):

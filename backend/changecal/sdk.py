@@ -361,6 +361,7 @@ class Mapping:
     range_hi: float
     case: str = "estimate"
     channels: tuple[str, ...] = ()
+    signal_unit: str = "counts"  # the signal's unit (noise band, s_ref, readings), e.g. "N"
     description: str = ""
     task_frame: str = "world"
     cell: str = "default"
@@ -1073,8 +1074,9 @@ class ChangeCal:
         return base * (0.5 + random.random() / 2)  # jitter: spread retrying controllers
 
     def _request(self, method: str, path: str, *, json: Any = None,
-                 params: dict[str, Any] | None = None) -> Any:
-        """One API call with retries; returns the decoded JSON or raises ChangeCalError."""
+                 params: dict[str, Any] | None = None, text: bool = False) -> Any:
+        """One API call with retries; returns the decoded JSON (the body's text with ``text``)
+        or raises ChangeCalError."""
         headers: dict[str, str] = {}
         if method != "GET":
             # One key per call, the same for all its retries: the service replays the answer.
@@ -1091,6 +1093,8 @@ class ChangeCal:
                 last_exc = exc
             else:
                 if response.status_code < 400:
+                    if text:
+                        return response.text
                     return response.json() if response.content else None
                 if response.status_code not in RETRY_STATUSES:
                     raise _error_from(response)
@@ -1223,6 +1227,26 @@ class ChangeCal:
         with self._lock:
             self._ids.pop(m.name, None)
         return m
+
+    def export_mappings(self, *, cell: str | None = None,
+                        names: Iterable[str] = ()) -> str:
+        """The settings of every mapping that is not deleted (of ``cell``; of these ``names``)
+        as the YAML file :meth:`apply_mappings` and ``changecal apply`` take."""
+        return self._request("GET", "/mappings-file", text=True,
+                             params={"cell": cell, "mapping": list(names) or None})
+
+    def apply_mappings(self, file: str, *, dry_run: bool = True, prune: bool = False,
+                       mapping: MappingRef | None = None, plan: str | None = None
+                       ) -> dict[str, Any]:
+        """Show the difference a file of mappings makes (``dry_run``, the default) or apply it,
+        whole or not at all: ``{"dry_run", "applied", "plan", "steps", "summary"}``. ``plan``:
+        the dry run's, so that a difference that changed meanwhile is refused (409).
+        ``mapping``: apply the file's one mapping to this one (a rename, say). A file with
+        problems is a :class:`ValidationError` naming each (``mappings[2].noise_band``)."""
+        body: dict[str, Any] = {"file": file, "dry_run": dry_run, "prune": prune, "plan": plan}
+        if mapping is not None:
+            body["mapping_id"] = self._mapping_id(mapping)
+        return self._request("POST", "/mappings-file", json=body)
 
     def record_reference(self, mapping: MappingRef, position: float, readings: Readings,
                          note: str = "") -> Mapping:

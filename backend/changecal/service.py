@@ -15,6 +15,7 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
 from functools import lru_cache
@@ -36,6 +37,7 @@ from changecal.errors import Conflict, Invalid, NotFound, Unavailable
 from changecal.events import Notifier
 from changecal.method import drift as md
 from changecal.method import readings as mr
+from changecal.method import verdict as mverdict
 from changecal.method.stats import success_rates
 from changecal.models import utcnow
 from changecal.sensors import Applied, SensorOps, reference_shift
@@ -43,6 +45,10 @@ from changecal.sensors import Applied, SensorOps, reference_shift
 T = TypeVar("T", bound=BaseModel)
 
 CONFIG_FIELDS = tuple(sc.MappingBase.model_fields)
+#: The transaction of ``CalibrationService.transaction`` (its service, session and time), while
+#: one runs in this thread: every write made inside joins it.
+_TRANSACTION: ContextVar[tuple[int, Session, datetime] | None] = ContextVar("_TRANSACTION",
+                                                                            default=None)
 FIT_FIELDS = ("estimator", "initial_slope")
 
 
@@ -269,7 +275,11 @@ class CalibrationService:
         out: type[T],
         work: Callable[[Session, datetime], T],
     ) -> T:
-        """Run ``work`` in one write transaction; replay the stored answer for a retried key."""
+        """Run ``work`` in one write transaction; replay the stored answer for a retried key.
+        Inside ``transaction()`` it runs in that one (without the key: the whole is one call)."""
+        outer = _TRANSACTION.get()
+        if outer is not None and outer[0] == id(self):
+            return work(outer[1], outer[2])
         try:
             # also the reads of a stored answer: an unreachable database is a 503, not a 500
             with _unavailable_on_db_error():
@@ -320,6 +330,30 @@ class CalibrationService:
                     return replay
             raise Conflict("the change conflicts with one made at the same moment; retry") from None
         return result
+
+    @contextmanager
+    def transaction(self) -> Iterator[Session]:
+        """Several writes as one: every write operation called inside the block runs in this
+        one transaction (committed when the block ends, all rolled back on any error). Used by
+        ``changecal.cellfile`` to apply a file of mappings whole or not at all."""
+        if _TRANSACTION.get() is not None:
+            raise RuntimeError("transaction() does not nest")
+        try:
+            with _unavailable_on_db_error(), self.db.write() as session:
+                token = _TRANSACTION.set((id(self), session, utcnow()))
+                try:
+                    yield session
+                finally:
+                    _TRANSACTION.reset(token)
+        except WriterQueueTimeout:
+            raise Unavailable("the database is busy: too many writers are queued; retry in a "
+                              "moment") from None
+        except StaleDataError:
+            raise Conflict("another client changed this at the same moment; read it and "
+                           "retry") from None
+        except IntegrityError:
+            raise Conflict("the change conflicts with one made at the same moment; retry") from None
+        self.notifier.notify()
 
     def _purge_idempotency(self, session: Session, *, now: datetime) -> None:
         """Forget stored answers older than the retention (at most once a minute per process)."""
@@ -1562,7 +1596,7 @@ class CalibrationService:
                        idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
         return self._attempt_transition(
             attempt_id, actor=actor, idem=idem, kind="attempt.rejected",
-            action=lambda _m, _r, a, _p: method.reject(a, reason or "rejected by a person"),
+            action=lambda _m, _r, a, _p: method.reject(a, reason or "no reason given"),
             answer="rejected", reason=reason)
 
     def cancel_attempt(self, attempt_id: int, reason: str, *, actor: str,
@@ -1834,8 +1868,9 @@ class CalibrationService:
             raise Invalid("give either s (relative signal) or readings, not both or neither",
                           field=f"{where}.s")
         if not mapping.range_lo <= item.x <= mapping.range_hi:
-            raise Invalid(f"x = {item.x} lies outside the range [{mapping.range_lo}, "
-                          f"{mapping.range_hi}]", field=f"{where}.x")
+            raise Invalid(f"{item.x:g} {mapping.unit} lies outside the mapping's range, "
+                          f"{mapping.range_lo:g} to {mapping.range_hi:g} {mapping.unit}",
+                          field=f"{where}.x")
         if item.readings is not None:
             if mapping.s_ref is None:
                 raise Invalid("raw readings need a recorded reference; give s instead",
@@ -1943,6 +1978,33 @@ class CalibrationService:
     def last_event_id(self) -> int:
         return self._read(lambda s: repo.last_event_id(s))  # type: ignore[arg-type,return-value]
 
+    def _verdict(self, session: Session, mapping: m.Mapping, kind: str,
+                 success: list[bool]) -> sc.VerdictPublic:
+        """Is the mapping good enough (method/verdict.py): its function as it stands now, the
+        last attempt's readings advice, an open drift episode."""
+        lo, hi = mapping.range_lo, mapping.range_hi
+        fn = self._fitted(session, mapping)
+        cover = method.band_coverage(fn, lo, hi, mapping.noise_band)
+        used = advised = None
+        if kind == "attempt":
+            last = repo.list_attempts(session, mapping_id=mapping.id, limit=1, offset=0)
+            if last:
+                used, advised = last[0].readings_used, last[0].readings_advised
+        drift = repo.open_drift_episode(session, mapping_id=mapping.id)
+        v = mverdict.verdict(
+            kind="loop" if kind == "loop" else "attempt", outcomes=success,
+            tolerance=mapping.tolerance, unit=mapping.unit,
+            expected_error=mverdict.typical_expected_error(fn, lo, hi, mapping.noise_band),
+            noise_band=mapping.noise_band,
+            noise_band_share=cover.share if math.isfinite(cover.share) else None,
+            readings_used=used, readings_advised=advised, drift_open=drift is not None,
+            tolerance_derived=mapping.tolerance_source == "derived")
+        return sc.VerdictPublic(
+            ready=v.ready, headline=v.headline, within_means=v.within_means, window=v.window,
+            judged=v.judged, within=v.within, needed=v.needed, expected_error=v.expected_error,
+            tolerance=v.tolerance, unit=mapping.unit,
+            advice=[sc.VerdictAdvice(code=a.code, message=a.message) for a in v.advice])
+
     def stats(self, mapping_id: int) -> sc.StatsPublic:
         def work(session: Session) -> sc.StatsPublic:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
@@ -1976,6 +2038,7 @@ class CalibrationService:
                 successes_with_dropped_tuples=sum(o.success and o.tuples_dropped > 0
                                                   for o in outcomes),
                 outcomes=outcomes,
+                verdict=self._verdict(session, mapping, kind, [o.success for o in outcomes]),
             )
 
         return self._read(work)

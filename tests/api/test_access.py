@@ -30,6 +30,9 @@ MATRIX: dict[tuple[str, str], str | None] = {
     ("POST", "/mappings/{mapping_id}/reference"): "operator",
     ("GET", "/mappings/{mapping_id}/references"): "viewer",
     ("GET", "/mappings/{mapping_id}/readings/latest"): "viewer",
+    ("GET", "/mappings/{mapping_id}/settings"): "viewer",
+    ("GET", "/mappings-file"): "viewer",
+    ("POST", "/mappings-file"): "operator",
     ("POST", "/mappings/{mapping_id}/reference/check"): "controller",
     ("GET", "/mappings/{mapping_id}/drift"): "viewer",
     ("POST", "/drift/{episode_id}/dismiss"): "operator",
@@ -69,6 +72,7 @@ MATRIX: dict[tuple[str, str], str | None] = {
 }
 
 BODIES = {
+    "/mappings-file": {"file": "changecal: 1\nkind: mappings\nmappings: []\n"},
     "/mappings": {**TABLE2_DISTANCE, "name": "matrix"},
     "/reference": {"position": 0.0, "readings": {"sensor1": 1.0}},
     "/reference/check": {"readings": {"sensor1": 1.0}},

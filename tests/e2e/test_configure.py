@@ -39,11 +39,11 @@ def test_create_both_table2_mappings_through_the_forms(ui, api) -> None:
     assert "differ by up to 5" in page.get_by_test_id("noise-suggestion").inner_text()
     ui.shot("02-new-mapping-form")
 
-    # A noise band of 0 is refused by the service; its message is shown by the field.
+    # A noise band of 0 is refused (by the form, as the service would); the message is by the field.
     page.get_by_role("button", name="Create mapping").click()
     error = page.locator('[data-error-for="noise_band"]')
     error.wait_for()
-    assert "greater than 0" in error.inner_text()
+    assert "more than 0" in error.inner_text()
     assert page.locator('[data-field="noise_band"].has-error').count() == 1
     assert "see the message by the field" in page.get_by_test_id("form-summary").inner_text()
     error.scroll_into_view_if_needed()
@@ -63,7 +63,7 @@ def test_create_both_table2_mappings_through_the_forms(ui, api) -> None:
     page.get_by_role("button", name="Create mapping").click()
     error = page.locator('[data-error-for="range_lo"]')
     error.wait_for()
-    assert "must contain 0" in error.inner_text()
+    assert "must include 0" in error.inner_text()
     ui.shot("04-refused-range")
     field(page, "range_lo").fill("-10")
     page.get_by_role("button", name="Create mapping").click()

@@ -44,7 +44,7 @@ def test_import_seed_tuples_with_row_errors_then_export_csv_and_json(ui, post, a
     preview.get_by_text("2 of 4 rows need a change").wait_for()
     rows = preview.locator("[data-import-row]")
     assert rows.count() == 4
-    assert "outside the range" in rows.nth(1).inner_text()
+    assert "lies outside the mapping's range" in rows.nth(1).inner_text()
     assert "“abc” is not a number" in rows.nth(2).inner_text()
     assert "✓" in rows.nth(0).inner_text() and "✓" in rows.nth(3).inner_text()
     assert page.get_by_test_id("import-go").is_disabled()

@@ -65,7 +65,7 @@ def test_tolerance_field_derived_then_set(ui, api) -> None:
     page.get_by_role("button", name="Save changes").click()
     error = page.locator('[data-error-for="tolerance"]')
     error.wait_for()
-    assert "range span" in error.inner_text()
+    assert "range's span" in error.inner_text()
 
     # Set it: stored as set, shown as set.
     field(page, "tolerance").fill("8")

@@ -18,7 +18,9 @@ Excluded, with the reason:
   with a right check, within the tolerance and keeping x inside the range; a reference
   reading's ``mapping`` must exist, be in the cell and have a reference with a reading of each
   channel, its ``x_uncertainty`` needs such a mapping reading the channel alone, its
-  ``pose_sigma`` may name only channels that were sent); and
+  ``pose_sigma`` may name only channels that were sent; a mappings file's ``file`` must be
+  YAML of the file format, each of its mappings valid, ``mapping_id`` an existing mapping and
+  ``prune`` not with it); and
   ``Idempotency-Key`` reused for a different request, which is a 422 by the IETF
   idempotency-key draft (the fuzzer reuses its example key). They are counted apart as
   ``semantic``, not hidden.
@@ -41,13 +43,18 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import schemathesis
+from schemathesis.config._checks import (
+    POSITIVE_DATA_ACCEPTANCE_EXPECTED_STATUSES,
+    PositiveDataAcceptanceConfig,
+)
 from schemathesis.engine import Status, events, from_schema
 
 STREAM_PATH = "/api/v1/events/stream"
 EXCLUDED_CHECKS = ["use_after_free"]  # soft delete: see the module docstring
 SEMANTIC_FIELDS = {"signal", "range_lo", "range_hi", "guidance", "s", "readings", "x", "position",
                    "tuples", "tolerance", "measured_offset", "Idempotency-Key", "mapping",
-                   "x_uncertainty", "pose_sigma"}
+                   "x_uncertainty", "pose_sigma", "file", "changecal", "kind", "cells",
+                   "mappings", "mapping_id", "prune"}
 
 
 def _error_fields(body: object) -> list[str]:
@@ -105,7 +112,7 @@ def _semantic(failure_info: object, response: object) -> bool:
     if response is None or getattr(response, "status_code", None) != 422:
         return False
     fields = _error_fields(_json(response.content))
-    return bool(fields) and all(f.split(".")[0] in SEMANTIC_FIELDS for f in fields)
+    return bool(fields) and all(re.split(r"[.\[]", f)[0] in SEMANTIC_FIELDS for f in fields)
 
 
 @dataclass
@@ -146,6 +153,10 @@ def run(base_url: str, *, max_examples: int, seed: int | None = None,
     if phases:
         project.phases.update(phases=phases)
     project.checks.update(included_check_names=["all"], excluded_check_names=EXCLUDED_CHECKS)
+    # a schema-valid request for a deleted mapping is a 410 (as one for an unknown id is a 404,
+    # which schemathesis accepts already): the state, not the data, refuses it
+    project.checks.positive_data_acceptance = PositiveDataAcceptanceConfig(
+        expected_statuses=[*POSITIVE_DATA_ACCEPTANCE_EXPECTED_STATUSES, "410"])
     project.generation.update(max_examples=max_examples, database="none")
     schema = schemathesis.openapi.from_url(f"{base_url}/openapi.json", config=config)
     schema = schema.exclude(path=STREAM_PATH)

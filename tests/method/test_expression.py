@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from changecal.method.expression import (
+    GRAMMAR,
     ExpressionError,
     ReadingsError,
     SignalExpression,
@@ -37,49 +38,89 @@ def test_parse_good(text, terms, constant):
     assert parse_expression(text) == SignalExpression(terms=terms, constant=constant)
 
 
+# (text, words of the message, column counted from 1, characters the caret spans)
 BAD = [
-    ("", "the expression is empty", 0),
-    ("   ", "the expression is empty", 0),
-    ("a" * 501, "longer than 500 characters", 500),
-    ("3", "names no sensor channel", 0),
-    ("1 + 2", "names no sensor channel", 0),
-    ("sensor1 ** 2", "unexpected '*' at position 9", 9),
-    ("sensor1 * sensor2", "unexpected 'sensor2' at position 10", 10),
-    ("(sensor1)", "unexpected '(' at position 0", 0),
-    ("sensor1 / 2", "unexpected '/' at position 8", 8),
-    ("abs(sensor1)", "unexpected '(' at position 3", 3),
-    ("os.system", "unexpected '.' at position 2", 2),
-    ("__import__('os')", "unexpected '('", 10),
-    ("sensor1 sensor2", "unexpected 'sensor2' at position 8", 8),
-    ("sensor1 +", "unexpected end of the expression at position 9", 9),
-    ("sensor1 - - sensor2", "unexpected '-' at position 10", 10),
-    ("2 * 3", "unexpected '3' at position 4", 4),
-    ("sensor1 * 2 * 3", "unexpected '*' at position 12", 12),
-    ("2 * sensor1 * 3", "unexpected '*' at position 12", 12),
-    ("sensor1 - sensor1", "sensor1 cancels out", 0),
-    ("b + 0.1*a + 0.2*a - 0.3*a", "a cancels out", 8),
-    ("0*a + b", "a cancels out", 2),
-    ("1e999*a", "is not finite", 0),
-    ("2e9*a", "larger than 1e+09", 0),
-    ("a + 1e10", "larger than 1e+09", 4),
-    ("6e8*a + 6e8*a", "the coefficient of a adds up to 1.2e+09", 12),
-    ("a" * 65, "longer than 64 characters", 0),
+    ("", "The signal is empty: name at least one channel", 1, 1),
+    ("   ", "The signal is empty", 1, 1),
+    ("a" * 501, "longer than 500 characters", 501, 1),
+    ("3", "Name at least one channel", 1, 1),
+    ("  1 + 2", "Name at least one channel", 3, 5),
+    # an unknown word between two terms is blamed, not the term after it
+    ("2 x force", "'x' is not an operator: between 2 and force write +, - or * (e.g. 2*force)",
+     3, 1),
+    ("2 times force", "'times' is not an operator", 3, 5),
+    ("sensor1 sensor2", "Missing operator between sensor1 and sensor2", 9, 7),
+    ("2 sensor1 sensor2", "Missing operator between sensor1 and sensor2", 11, 7),
+    # functions, parentheses, division, powers: named, with what is available instead
+    ("abs(force)", "Functions such as abs(…) are not available: only channels, numbers, +, - "
+     "and *", 1, 4),
+    ("abs (force)", "Functions such as abs(…) are not available", 1, 5),
+    ("__import__('os')", "Functions such as __import__(…) are not available", 1, 11),
+    ("(sensor1)", "Parentheses are not available: multiply each channel out", 1, 1),
+    ("sensor1 - (sensor2)", "Parentheses are not available", 11, 1),
+    ("sensor1 / 2", "Division is not available: write the factor, e.g. 0.5*sensor1", 9, 1),
+    ("sensor1 ** 2", "Powers (**) are not available", 9, 2),
+    ("sensor1 ^ 2", "Powers are not available", 9, 1),
+    ("sensor1 * sensor2", "Two channels cannot be multiplied ('sensor2' after '*')", 11, 7),
+    ("os.system", "'.' cannot be part of a channel name", 3, 1),
+    ("sensör", "'ö' cannot be part of a channel name", 5, 1),
+    ("१*a", "'१' cannot be part of a channel name", 1, 1),
+    ("sensor1 = 2", "'=' is not available: only channels, numbers, +, - and *", 9, 1),
+    ("sensor1 +", "The signal ends too early after '+': a channel or a number must follow",
+     10, 1),
+    ("sensor1 - - sensor2", "'-' right after '-': write one operator between two terms", 11, 1),
+    ("2 * 3", "'3' where a channel (a factor multiplies a channel", 5, 1),
+    ("sensor1 * 2 * 3", "A channel takes one factor only", 13, 1),
+    ("2 * sensor1 * 3", "A channel takes one factor only", 13, 1),
+    ("sensor1 - sensor1", "sensor1 cancels out (its factors add up to 0)", 1, 7),
+    ("b + 0.1*a + 0.2*a - 0.3*a", "a cancels out", 9, 1),
+    ("0*a + b", "a cancels out", 3, 1),
+    ("1e999*a", "The number '1e999' is not finite", 1, 5),
+    ("2e9*a", "The number 2e+09 is larger than 1e+09", 1, 3),
+    ("a + 1e10", "larger than 1e+09", 5, 4),
+    ("6e8*a + 6e8*a", "The factors of a add up to 1.2e+09, more than 1e+09", 13, 1),
+    ("a" * 65, "The channel name is longer than 64 characters", 1, 65),
     ("c0 + c1 + c2 + c3 + c4 + c5 + c6 + c7 + c8 + c9 + ca + cb + cc + cd + ce + cf + cg",
-     "more than 16 channels", 80),
-    ("sensor1 ^ 2", "unexpected '^'", 8),
-    ("sensör", "unexpected 'ö'", 4),
-    ("sensor1 = 2", "unexpected '='", 8),
-    ("१*a", "unexpected '१'", 0),
+     "More than 16 channels: cg is the 17th", 81, 2),
 ]
 
 
-@pytest.mark.parametrize(("text", "message", "position"), BAD)
-def test_parse_bad(text, message, position):
+@pytest.mark.parametrize(("text", "message", "column", "length"), BAD)
+def test_parse_bad(text, message, column, length):
     with pytest.raises(ExpressionError) as info:
         parse_expression(text)
-    assert message in str(info.value)
-    assert info.value.message == str(info.value)
-    assert info.value.position == position
+    error = info.value
+    assert message in error.problem
+    assert error.column == column and error.position == column - 1
+    assert error.length == length
+    assert error.message == str(error)
+    assert str(error) == f"{error.problem} (column {column}). {GRAMMAR}"
+
+
+def test_every_message_ends_with_the_grammar_in_one_line():
+    assert GRAMMAR == ("A signal is a sum of channels with optional factors, e.g. sensor1 - "
+                       "sensor2 or 0.5*sensor1 + 2")
+    assert "\n" not in GRAMMAR
+    for text, *_ in BAD:
+        with pytest.raises(ExpressionError) as info:
+            parse_expression(text)
+        assert str(info.value).endswith(GRAMMAR) and "\n" not in str(info.value)
+        assert "position" not in str(info.value)  # columns, counted from 1
+
+
+def test_the_caret_stands_under_the_problem():
+    with pytest.raises(ExpressionError) as info:
+        parse_expression("2 x force")
+    assert info.value.caret() == "  2 x force\n    ^"
+    with pytest.raises(ExpressionError) as info:
+        parse_expression("abs(force)")
+    assert info.value.caret(indent="") == "abs(force)\n^^^^"
+    with pytest.raises(ExpressionError) as info:
+        parse_expression("force +")
+    assert info.value.caret(indent="") == "force +\n       ^"  # one past the end
+    with pytest.raises(ExpressionError) as info:
+        parse_expression("a\t* b")  # a tab counts as one column
+    assert info.value.caret(indent="").splitlines() == ["a * b", "    ^"]
 
 
 names = st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,12}", fullmatch=True)
@@ -106,7 +147,8 @@ def test_parse_arbitrary_text_returns_or_raises_expression_error(text):
     try:
         expression = parse_expression(text)
     except ExpressionError as error:
-        assert 0 <= error.position <= len(text)
+        assert 1 <= error.column <= len(text) + 1
+        assert error.column + error.length <= max(len(text), 1) + 2
     else:
         assert parse_expression(expression.canonical()) == expression
 

@@ -15,6 +15,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 
@@ -29,6 +30,7 @@ from sim.view import (
     make_runner,
     plot_data,
     reading_color,
+    signal_axis,
 )
 from tests.conftest import free_port
 
@@ -122,6 +124,46 @@ def test_service_feed_reads_the_tuples_by_source(live_server) -> None:  # noqa: 
         assert got == {}, "nothing changed: nothing is fetched again"
         feed.stop()
     finally:
+        cell.close()
+
+
+def test_service_feed_reads_the_mappings_signal_unit(live_server) -> None:  # noqa: ANN001
+    cell = FakeCell(live_server.url, seed=3)
+    try:
+        cell.fast_forward(2)
+        got: dict[str, PlotInput] = {}
+        feed = ServiceFeed(live_server.url, cell.mapping_names,
+                           lambda key, name, inp: got.__setitem__(key, inp), lambda _: None)
+        feed.poll()
+        assert got["distance"].signal_unit == "counts"  # the default the cell's mappings have
+        distance = httpx.get(f"{live_server.url}/api/v1/mappings",
+                             params={"name": "Distance"}).json()[0]
+        r = httpx.patch(f"{live_server.url}/api/v1/mappings/{distance['id']}",
+                        json={"signal_unit": "V"})
+        assert r.status_code == 200, r.text
+        got.clear()
+        feed.poll()
+        assert got["distance"].signal_unit == "V", "a new revision: read again, with its unit"
+        assert "rotation" not in got
+        feed.stop()
+    finally:
+        cell.close()
+
+
+def test_the_plots_axis_says_the_signal_unit_it_was_given() -> None:
+    cell = FakeCell(None, seed=1)
+    view = CellView(cell, url=None, port=free_port()).start()
+    try:
+        assert view.gui is not None
+        plot = view.gui.plots["distance"]
+        assert plot.axes is not None and plot.axes[1]["label"] == "s: signal (counts)"
+        view._on_plot("distance", "Distance", PlotInput(-240.0, 240.0, signal_unit="N"))
+        assert plot.axes[1]["label"] == "s: signal (N)"
+        assert plot.axes[0]["label"] == PLOTS[0].x_label
+        assert view.gui.plots["rotation"].axes[1]["label"] == "s: signal (counts)"
+        assert signal_axis("")["label"] == "s: signal"
+    finally:
+        view.stop()
         cell.close()
 
 

@@ -12,6 +12,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 
 from changecal.errors import ChangeCalError, TooManyRequests, Unavailable
+from changecal.method import ExpressionError
 
 log = logging.getLogger("changecal")
 
@@ -101,7 +102,11 @@ def install(app: FastAPI) -> None:
                 continue
             msg = str(err.get("msg", "invalid"))
             msg = msg.removeprefix("Value error, ")
-            errors.append({"field": _field(err.get("loc", ())), "message": msg})
+            item: dict = {"field": _field(err.get("loc", ())), "message": msg}
+            cause = (err.get("ctx") or {}).get("error")
+            if isinstance(cause, ExpressionError):  # where in the signal, for a caret
+                item.update(column=cause.column, length=cause.length)
+            errors.append(item)
         summary = "; ".join(f"{e['field']}: {e['message']}" for e in errors[:5])
         return JSONResponse(_body(f"invalid request: {summary}", errors), status_code=422)
 

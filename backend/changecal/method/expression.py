@@ -37,17 +37,35 @@ _TOKEN = re.compile(
 )
 
 
+#: One line of grammar, ending every expression error.
+GRAMMAR = ("A signal is a sum of channels with optional factors, e.g. sensor1 - sensor2 or "
+           "0.5*sensor1 + 2")
+
+
 class ExpressionError(ValueError):
     """The expression text is not a valid signal expression.
 
-    ``message`` is the full readable sentence (also ``str(error)``), ``position`` the character
-    offset in the text the problem was found at (0 for problems of the whole text).
+    ``problem`` says what is wrong in the integrator's words; ``column`` is where (counted from
+    1, as an editor counts; one past the end for "the text ends too early") and ``length`` how
+    many characters the problem spans (at least 1). ``message`` (also ``str(error)``) is the
+    problem, its column and the one line of :data:`GRAMMAR`; :meth:`caret` draws the text with
+    a caret line under the problem. ``position`` is ``column - 1`` (the offset in the text).
     """
 
-    def __init__(self, message: str, position: int) -> None:
-        super().__init__(message)
-        self.message = message
+    def __init__(self, problem: str, position: int, *, length: int = 1, text: str = "") -> None:
+        self.problem = problem
         self.position = position
+        self.column = position + 1
+        self.length = max(1, length)
+        self.text = text
+        self.grammar = GRAMMAR
+        self.message = f"{problem} (column {self.column}). {GRAMMAR}"
+        super().__init__(self.message)
+
+    def caret(self, indent: str = "  ") -> str:
+        """The expression and, under it, ``^`` under the problem (monospace)."""
+        line = self.text.replace("\t", " ").replace("\n", " ")
+        return f"{indent}{line}\n{indent}{' ' * self.position}{'^' * self.length}"
 
 
 class ReadingsError(ValueError):
@@ -113,11 +131,10 @@ class SignalExpression:
 def parse_expression(text: str) -> SignalExpression:
     """Parse expression text into a :class:`SignalExpression`; raise :class:`ExpressionError`."""
     if len(text) > MAX_LENGTH:
-        raise ExpressionError(
-            f"the expression is longer than {MAX_LENGTH} characters", MAX_LENGTH
-        )
+        raise ExpressionError(f"The signal is longer than {MAX_LENGTH} characters",
+                              MAX_LENGTH, text=text)
     if not text.strip():
-        raise ExpressionError("the expression is empty", 0)
+        raise ExpressionError("The signal is empty: name at least one channel", 0, text=text)
     return _Parser(text, _tokenise(text)).parse()
 
 
@@ -128,15 +145,17 @@ def _tokenise(text: str) -> list[tuple[str, str, int]]:
     while position < len(text):
         match = _TOKEN.match(text, position)
         if match is None:
-            raise ExpressionError(
-                f"unexpected {text[position]!r} at position {position}", position
-            )
+            raise _bad_character(text, position, tokens)
         kind = match.lastgroup
         assert kind is not None
         if kind != "space":
             tokens.append((kind, match.group(), position))
         position = match.end()
     return tokens
+
+
+#: Words taken for an operator between two terms (besides any single letter: "2 x force").
+_OPERATOR_WORDS = frozenset({"times", "mal", "fois", "by", "plus", "minus", "and"})
 
 
 class _Parser:
@@ -153,6 +172,9 @@ class _Parser:
         sign = self._sign(optional=True)
         self._term(sign)
         while self.index < len(self.tokens):
+            token = self.tokens[self.index]
+            if not (token[0] == "op" and token[1] in "+-"):
+                raise self._missing_operator()
             sign = self._sign(optional=False)
             self._term(sign)
         return self._result()
@@ -160,12 +182,43 @@ class _Parser:
     def _peek(self) -> tuple[str, str, int] | None:
         return self.tokens[self.index] if self.index < len(self.tokens) else None
 
-    def _unexpected(self) -> ExpressionError:
+    def _error(self, problem: str, position: int, length: int = 1) -> ExpressionError:
+        return ExpressionError(problem, position, length=length, text=self.text)
+
+    def _unexpected(self, expected: str = "a channel or a number") -> ExpressionError:
+        """What was found where ``expected`` should have come."""
         token = self._peek()
+        before = self.tokens[self.index - 1] if self.index else None
         if token is None:
-            end = len(self.text)
-            return ExpressionError(f"unexpected end of the expression at position {end}", end)
-        return ExpressionError(f"unexpected '{token[1]}' at position {token[2]}", token[2])
+            after = f" after '{before[1]}'" if before else ""
+            return self._error(f"The signal ends too early{after}: {expected} must follow",
+                               len(self.text))
+        kind, word, at = token
+        if word == "*" and before is not None and before[1] == "*":
+            return self._error("Powers (**) are not available: the signal is linear in its "
+                               "channels", before[2], 2)
+        if kind == "op" and before is not None and before[0] == "op":
+            return self._error(f"'{word}' right after '{before[1]}': write one operator "
+                               f"between two terms, then {expected}", at)
+        return self._error(f"'{word}' where {expected} should be", at, len(word))
+
+    def _missing_operator(self) -> ExpressionError:
+        """Two terms with nothing between them (``sensor1 sensor2``, ``2 x force``)."""
+        kind, word, at = self.tokens[self.index]
+        last = self.tokens[self.index - 1]
+        if (kind == "name" and last[0] == "name" and self.index >= 2
+                and self.tokens[self.index - 2][0] == "number"
+                and (len(last[1]) == 1 or last[1].lower() in _OPERATOR_WORDS)):
+            # "2 x force": the word between a number and a channel is taken for an operator
+            number = self.tokens[self.index - 2][1]
+            return self._error(
+                f"'{last[1]}' is not an operator: between {number} and {word} write +, - or * "
+                f"(e.g. {number}*{word})", last[2], len(last[1]))
+        if kind == "op":  # "*" after a complete term: sensor1*2*3, 2*sensor1*3
+            return self._error("A channel takes one factor only: '*' after a complete term "
+                               "(e.g. 6*sensor1, not 2*sensor1*3)", at)
+        return self._error(f"Missing operator between {last[1]} and {word}: write +, - or * "
+                           f"(e.g. {last[1]} - {word})", at, len(word))
 
     def _sign(self, *, optional: bool) -> float:
         token = self._peek()
@@ -180,31 +233,37 @@ class _Parser:
         token = self._peek()
         return token is not None and token[1] == "*"
 
-    def _take(self, kind: str) -> tuple[str, str, int]:
+    def _take(self, kind: str, expected: str) -> tuple[str, str, int]:
         token = self._peek()
         if token is None or token[0] != kind:
-            raise self._unexpected()
+            if token is not None and token[0] == "name" and kind == "number":
+                raise self._error(f"Two channels cannot be multiplied ('{token[1]}' after "
+                                  "'*'): a factor is a number, e.g. 0.5*sensor1",
+                                  token[2], len(token[1]))
+            raise self._unexpected(expected)
         self.index += 1
         return token
 
     def _term(self, sign: float) -> None:
         token = self._peek()
         if token is not None and token[0] == "number":
-            value = self._number(self._take("number"))
+            value = self._number(self._take("number", "a number"))
             if self._is_star():
                 self.index += 1
-                self._add_channel(self._take("name"), sign * value)
+                self._add_channel(self._take("name", "a channel (a factor multiplies a "
+                                             "channel, e.g. 2*sensor1)"), sign * value)
             elif (following := self._peek()) is not None and following[0] == "name":
-                self._add_channel(self._take("name"), sign * value)
+                self._add_channel(self._take("name", "a channel"), sign * value)
             else:
                 self.constant += sign * value
-                self._check_size(self.constant, token[2])
+                self._check_size(self.constant, token[2], len(token[1]))
         elif token is not None and token[0] == "name":
-            name = self._take("name")
+            name = self._take("name", "a channel")
             value = 1.0
             if self._is_star():
                 self.index += 1
-                value = self._number(self._take("number"))
+                value = self._number(self._take("number", "a number (the factor, e.g. "
+                                                "sensor1*0.5)"))
             self._add_channel(name, sign * value)
         else:
             raise self._unexpected()
@@ -212,55 +271,75 @@ class _Parser:
     def _number(self, token: tuple[str, str, int]) -> float:
         value = float(token[1])
         if not math.isfinite(value):
-            raise ExpressionError(
-                f"the number '{token[1]}' is not finite at position {token[2]}", token[2]
-            )
-        self._check_size(value, token[2])
+            raise self._error(f"The number '{token[1]}' is not finite", token[2], len(token[1]))
+        self._check_size(value, token[2], len(token[1]))
         return value
 
-    @staticmethod
-    def _check_size(value: float, position: int) -> None:
+    def _check_size(self, value: float, position: int, length: int = 1) -> None:
         if abs(value) > MAX_COEFFICIENT:
-            raise ExpressionError(
-                f"the number {value:g} is larger than {MAX_COEFFICIENT:g} "
-                f"at position {position}",
-                position,
-            )
+            raise self._error(f"The number {value:g} is larger than {MAX_COEFFICIENT:g}",
+                              position, length)
 
     def _add_channel(self, token: tuple[str, str, int], coefficient: float) -> None:
         _, name, position = token
         if len(name) > MAX_NAME_LENGTH:
-            raise ExpressionError(
-                f"the channel name at position {position} is longer than "
-                f"{MAX_NAME_LENGTH} characters",
-                position,
-            )
+            raise self._error(f"The channel name is longer than {MAX_NAME_LENGTH} characters",
+                              position, len(name))
         entry = self.coefficients.get(name)
         if entry is None:
             if len(self.coefficients) == MAX_CHANNELS:
-                raise ExpressionError(
-                    f"more than {MAX_CHANNELS} channels (at position {position})", position
-                )
+                raise self._error(f"More than {MAX_CHANNELS} channels: {name} is the "
+                                  f"{MAX_CHANNELS + 1}th", position, len(name))
             self.coefficients[name] = [coefficient, abs(coefficient), float(position)]
         else:
             entry[0] += coefficient
             entry[1] += abs(coefficient)
             if abs(entry[0]) > MAX_COEFFICIENT:
-                raise ExpressionError(
-                    f"the coefficient of {name} adds up to {entry[0]:g}, more than "
-                    f"{MAX_COEFFICIENT:g} (at position {position})",
-                    position,
-                )
+                raise self._error(f"The factors of {name} add up to {entry[0]:g}, more than "
+                                  f"{MAX_COEFFICIENT:g}", position, len(name))
 
     def _result(self) -> SignalExpression:
         if not self.coefficients:
-            raise ExpressionError("the expression names no sensor channel", 0)
+            stripped = self.text.strip()
+            raise self._error("Name at least one channel: numbers alone never change",
+                              self.text.index(stripped[0]), len(stripped))
         terms = []
         for name, (total, magnitude, position) in self.coefficients.items():
             if abs(total) <= 1e-12 * magnitude:
-                raise ExpressionError(f"{name} cancels out", int(position))
+                raise self._error(f"{name} cancels out (its factors add up to 0)",
+                                  int(position), len(name))
             terms.append((name, total))
         return SignalExpression(terms=tuple(terms), constant=self.constant)
+
+
+def _bad_character(text: str, position: int,
+                   tokens: list[tuple[str, str, int]]) -> ExpressionError:
+    """A character no token starts with, in words: functions, parentheses and division are
+    named as what they are, and what is available instead."""
+    char = text[position]
+    last = tokens[-1] if tokens else None
+    if (char == "(" and last is not None and last[0] == "name"
+            and not text[last[2] + len(last[1]):position].strip()):
+        return ExpressionError(
+            f"Functions such as {last[1]}(…) are not available: only channels, numbers, "
+            "+, - and * (a number times a channel)", last[2], length=position - last[2] + 1,
+            text=text)
+    if char in "()":
+        return ExpressionError(
+            "Parentheses are not available: multiply each channel out, e.g. "
+            "0.5*sensor1 - 0.5*sensor2 for 0.5*(sensor1 - sensor2)", position, text=text)
+    if char == "/":
+        return ExpressionError("Division is not available: write the factor, e.g. "
+                               "0.5*sensor1 for sensor1/2", position, text=text)
+    if char.isalnum() or char in ".":
+        return ExpressionError(
+            f"'{char}' cannot be part of a channel name: use letters A-Z and a-z, digits and _",
+            position, text=text)
+    if char == "^":
+        return ExpressionError("Powers are not available: the signal is linear in its channels",
+                               position, text=text)
+    return ExpressionError(
+        f"'{char}' is not available: only channels, numbers, +, - and *", position, text=text)
 
 
 def _finite_reading(name: str, value: object) -> float:

@@ -434,6 +434,35 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/mappings-file": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Export Mappings
+         * @description The settings of every mapping that is not deleted, as the YAML file that `POST
+         *     /mappings-file` (and `changecal apply`) takes.
+         */
+        get: operations["export_mappings"];
+        put?: never;
+        /**
+         * Apply Mappings File
+         * @description Show the difference a file of mappings makes (`dry_run`, the default), or apply it:
+         *     mappings matched by name are changed, new ones created, and with `prune` the mappings of
+         *     the file's cells it does not name are deleted, all in one transaction. A file with
+         *     problems is a 422 listing every one by its path in the file (`mappings[2].noise_band`);
+         *     nothing is applied then, nor when any change is refused (409, naming the mapping).
+         */
+        post: operations["apply_mappings_file"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/mappings/{mapping_id}": {
         parameters: {
             query?: never;
@@ -661,6 +690,26 @@ export interface paths {
          * @description Every reference recorded for the mapping, oldest first.
          */
         get: operations["list_references"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/mappings/{mapping_id}/settings": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Mapping Settings
+         * @description This mapping's settings as a file of one mapping (YAML).
+         */
+        get: operations["get_mapping_settings"];
         put?: never;
         post?: never;
         delete?: never;
@@ -1249,8 +1298,18 @@ export interface components {
         };
         /** ErrorItem */
         ErrorItem: {
+            /**
+             * Column
+             * @description A signal expression's problem: where, counted from 1 (absent for other errors).
+             */
+            column?: number | null;
             /** Field */
             field: string;
+            /**
+             * Length
+             * @description With column: how many characters the problem spans.
+             */
+            length?: number | null;
             /** Message */
             message: string;
         };
@@ -1406,6 +1465,21 @@ export interface components {
              * @default false
              */
             under_drift: boolean;
+        };
+        /** FieldChange */
+        FieldChange: {
+            /**
+             * After
+             * @description The value the file gives (null for a deleted mapping).
+             */
+            after: unknown;
+            /**
+             * Before
+             * @description The value now (null for a new mapping).
+             */
+            before: unknown;
+            /** Field */
+            field: string;
         };
         /**
          * Guidance
@@ -1708,7 +1782,7 @@ export interface components {
             estimator: "auto" | "smooth" | "linear" | "pchip" | "rational";
             /**
              * Initial Slope
-             * @description Slope of the initial straight line, in sensor units per task unit; never 0.
+             * @description Slope of the initial straight line, in signal units per task unit; never 0.
              * @default 1
              */
             initial_slope: number;
@@ -1724,7 +1798,7 @@ export interface components {
             name: string;
             /**
              * Noise Band
-             * @description Smallest change of the signal from the reference that counts as a change, in sensor units (the paper's SNR).
+             * @description Smallest change of the signal from the reference that counts as a change, in the signal's unit (`signal_unit`; the paper's SNR).
              */
             noise_band: number;
             /** Range Hi */
@@ -1737,6 +1811,13 @@ export interface components {
              */
             signal: string;
             /**
+             * Signal Unit
+             * @description The signal's unit: what the readings, the noise band and the reference signal are measured in, e.g. `N` for a force sensor, `V`, `counts` for an ADC (the default). 1 to 20 characters.
+             * @default counts
+             * @example N
+             */
+            signal_unit: string;
+            /**
              * Task Frame
              * @default world
              */
@@ -1745,6 +1826,93 @@ export interface components {
             tolerance?: number | null;
             /** Unit */
             unit?: string | null;
+        };
+        /** MappingFileApplyIn */
+        MappingFileApplyIn: {
+            /**
+             * Dry Run
+             * @description Only show the difference (and every problem): nothing is changed. The default.
+             * @default true
+             */
+            dry_run: boolean;
+            /**
+             * File
+             * @description The file's text (YAML), as `changecal export` writes it.
+             */
+            file: string;
+            /**
+             * Mapping Id
+             * @description The file holds one mapping: apply it to this one (whatever its name in the file, so a rename) instead of matching by name.
+             */
+            mapping_id?: number | null;
+            /**
+             * Plan
+             * @description The `plan` of the dry run that was shown: when the difference is no longer that one, nothing is applied (409).
+             */
+            plan?: string | null;
+            /**
+             * Prune
+             * @description Also delete the mappings of the file's cells (`cells`, else those its mappings name) that it does not name.
+             * @default false
+             */
+            prune: boolean;
+        };
+        /** MappingFileResult */
+        MappingFileResult: {
+            /**
+             * Applied
+             * @description The changes were made (false for a dry run and when there was nothing to change).
+             */
+            applied: boolean;
+            /** Dry Run */
+            dry_run: boolean;
+            /**
+             * Plan
+             * @description A digest of the difference: send it back with the apply.
+             */
+            plan: string;
+            /**
+             * Steps
+             * @description One per mapping of the file, in its order, then the deletes.
+             */
+            steps: components["schemas"]["MappingFileStep"][];
+            /**
+             * Summary
+             * @description e.g. `1 to create, 2 to change, 3 unchanged` (once applied: `1 created, 2 changed, 3 unchanged`).
+             */
+            summary: string;
+        };
+        /** MappingFileStep */
+        MappingFileStep: {
+            /**
+             * Action
+             * @enum {string}
+             */
+            action: "create" | "update" | "delete" | "unchanged";
+            /** Cell */
+            cell: string;
+            /**
+             * Changes
+             * @description create: every setting; update: the ones that differ; delete, unchanged: none.
+             */
+            changes: components["schemas"]["FieldChange"][];
+            /**
+             * Mapping Id
+             * @description The mapping changed (null: a new one).
+             */
+            mapping_id: number | null;
+            /** Name */
+            name: string;
+            /**
+             * Notes
+             * @default []
+             */
+            notes: string[];
+            /**
+             * Path
+             * @description Where the file has it (`mappings[0]`); null for a mapping the file does not name (a delete).
+             */
+            path: string | null;
         };
         /** MappingPublic */
         MappingPublic: {
@@ -1826,6 +1994,11 @@ export interface components {
             revision: number;
             /** Signal */
             signal: string;
+            /**
+             * Signal Unit
+             * @description The signal's unit (readings, noise band, s_ref), e.g. `N`.
+             */
+            signal_unit: string;
             /** Task Frame */
             task_frame: string;
             /**
@@ -1893,7 +2066,7 @@ export interface components {
             estimator?: "auto" | "smooth" | "linear" | "pchip" | "rational";
             /**
              * Initial Slope
-             * @description Slope of the initial straight line, in sensor units per task unit; never 0.
+             * @description Slope of the initial straight line, in signal units per task unit; never 0.
              */
             initial_slope?: number;
             /**
@@ -1907,7 +2080,7 @@ export interface components {
             name?: string;
             /**
              * Noise Band
-             * @description Smallest change of the signal from the reference that counts as a change, in sensor units (the paper's SNR).
+             * @description Smallest change of the signal from the reference that counts as a change, in the signal's unit (`signal_unit`; the paper's SNR).
              */
             noise_band?: number;
             /** Range Hi */
@@ -1919,6 +2092,12 @@ export interface components {
              * @description Linear combination of sensor channels, e.g. `sensor1 - sensor2`.
              */
             signal?: string;
+            /**
+             * Signal Unit
+             * @description The signal's unit: what the readings, the noise band and the reference signal are measured in, e.g. `N` for a force sensor, `V`, `counts` for an ADC (the default). 1 to 20 characters.
+             * @example N
+             */
+            signal_unit?: string;
             /** Task Frame */
             task_frame?: string;
             /**
@@ -2407,6 +2586,8 @@ export interface components {
              * @default 0
              */
             successes_with_dropped_tuples: number;
+            /** @description Is the mapping good enough for its task? (docs/decisions.md, issue 13) */
+            verdict: components["schemas"]["VerdictPublic"];
         };
         /** TokenCreate */
         TokenCreate: {
@@ -2562,6 +2743,72 @@ export interface components {
          * @enum {string}
          */
         TupleSource: "confirmed_estimate" | "search" | "manual_guidance" | "corrective_loop" | "seed";
+        /** VerdictAdvice */
+        VerdictAdvice: {
+            /**
+             * Code
+             * @description What the advice is about.
+             * @enum {string}
+             */
+            code: "drift" | "more_executions" | "expected_error" | "noise_band" | "readings" | "rate" | "tolerance";
+            /** Message */
+            message: string;
+        };
+        /**
+         * VerdictPublic
+         * @description Is the mapping good enough for its task, in task units against its tolerance.
+         */
+        VerdictPublic: {
+            /**
+             * Advice
+             * @description What to do, when not ready.
+             */
+            advice: components["schemas"]["VerdictAdvice"][];
+            /**
+             * Expected Error
+             * @description The typical expected error of an estimate (median over the signal range; task units).
+             */
+            expected_error: number | null;
+            /**
+             * Headline
+             * @description The verdict in one line, e.g. "Ready: 20 of the last 20 right first time (within ±10 mm); expected error ±3.1 mm".
+             */
+            headline: string;
+            /**
+             * Judged
+             * @description Executions in the window (fewer than `window`: not judged yet).
+             */
+            judged: number;
+            /**
+             * Needed
+             * @description Within the tolerance needed of a full window.
+             */
+            needed: number;
+            /**
+             * Ready
+             * @description At least `needed` of the last `window` executions within the tolerance, the expected error no larger than the tolerance, and no drift episode open.
+             */
+            ready: boolean;
+            /** Tolerance */
+            tolerance: number;
+            /** Unit */
+            unit: string;
+            /**
+             * Window
+             * @description How many of the newest executions are judged.
+             */
+            window: number;
+            /**
+             * Within
+             * @description Of them, within the tolerance.
+             */
+            within: number;
+            /**
+             * Within Means
+             * @description What counts as within the tolerance for this mapping (Case 1: right first time; Case 2: aligned with one move).
+             */
+            within_means: string;
+        };
         /** WhoAmI */
         WhoAmI: {
             /** Actor */
@@ -4292,6 +4539,164 @@ export interface operations {
             };
         };
     };
+    export_mappings: {
+        parameters: {
+            query?: {
+                /** @description Only the mappings of this cell (the file then names it under `cells`, for `--prune`). */
+                cell?: string | null;
+                /** @description Only the mappings of these names (repeat it); an unknown name is a 422. */
+                mapping?: string[] | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description The file (YAML): `changecal: 1`, `kind: mappings`, `mappings` (and `cells`). */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/yaml": {
+                        /**
+                         * Cells
+                         * @description The cells the file describes whole: `prune` deletes their mappings the file does not name. Left out: the cells its mappings name.
+                         */
+                        cells?: string[] | null;
+                        /**
+                         * Changecal
+                         * @description The file format's version.
+                         * @constant
+                         */
+                        changecal: 1;
+                        /**
+                         * Kind
+                         * @constant
+                         */
+                        kind: "mappings";
+                        /** Mappings */
+                        mappings: components["schemas"]["MappingCreate"][];
+                    };
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    apply_mappings_file: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["MappingFileApplyIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["MappingFileResult"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     get_mapping: {
         parameters: {
             query?: never;
@@ -4333,6 +4738,15 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4413,6 +4827,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4504,6 +4927,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -4577,6 +5009,15 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4667,6 +5108,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -4749,6 +5199,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description Invalid input; `errors` names each field */
             422: {
                 headers: {
@@ -4823,6 +5282,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4912,6 +5380,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description Invalid input; `errors` names each field */
             422: {
                 headers: {
@@ -4984,6 +5461,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description Invalid input; `errors` names each field */
             422: {
                 headers: {
@@ -5048,6 +5534,15 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5138,6 +5633,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -5208,6 +5712,15 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5292,6 +5805,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5392,6 +5914,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -5474,6 +6005,111 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    get_mapping_settings: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description The mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description The file (YAML): `changecal: 1`, `kind: mappings`, `mappings` (and `cells`). */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/yaml": {
+                        /**
+                         * Cells
+                         * @description The cells the file describes whole: `prune` deletes their mappings the file does not name. Left out: the cells its mappings name.
+                         */
+                        cells?: string[] | null;
+                        /**
+                         * Changecal
+                         * @description The file format's version.
+                         * @constant
+                         */
+                        changecal: 1;
+                        /**
+                         * Kind
+                         * @constant
+                         */
+                        kind: "mappings";
+                        /** Mappings */
+                        mappings: components["schemas"]["MappingCreate"][];
+                    };
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description Invalid input; `errors` names each field */
             422: {
                 headers: {
@@ -5535,6 +6171,15 @@ export interface operations {
             };
             /** @description Unknown id */
             404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5619,6 +6264,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description Invalid input; `errors` names each field */
             422: {
                 headers: {
@@ -5696,6 +6350,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5789,6 +6452,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };

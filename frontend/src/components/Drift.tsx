@@ -77,9 +77,9 @@ function sourceText(ep: DriftEpisode): string {
   return ep.source === "reference_check" ? "by a reference check" : `${ep.residuals} point${ep.residuals === 1 ? "" : "s"} in a row`;
 }
 
-/** "+29.9 mm (+14.9 signal units)" */
-export function driftSize(ep: Pick<DriftEpisode, "offset_x" | "offset_s" | "unit">): string {
-  return `${qty(ep.offset_x, ep.unit)} (${sig(ep.offset_s)} in signal units)`;
+/** "+29.9 mm (+14.9 counts)": in task units and in the mapping's signal_unit */
+export function driftSize(ep: Pick<DriftEpisode, "offset_x" | "offset_s" | "unit">, signalUnit = "signal units"): string {
+  return `${qty(ep.offset_x, ep.unit)} (${sig(ep.offset_s)} ${signalUnit})`;
 }
 
 function Actions({ actions }: { actions: DriftAction[] }) {
@@ -170,8 +170,8 @@ export function DriftBanner({ mapping, onChanged }: { mapping: Mapping; onChange
         <Fact label="Size in task units" testid="drift-size-x" big>
           {qty(ep.offset_x, unit)}
         </Fact>
-        <Fact label="Size in signal units" testid="drift-size-s" big>
-          {sig(ep.offset_s)}
+        <Fact label="Size in the signal" testid="drift-size-s" big>
+          {sig(ep.offset_s)} {mapping.signal_unit}
         </Fact>
         <Fact label="Detected">
           {sourceText(ep)}
@@ -352,10 +352,10 @@ const n = (v: unknown): number | null => (typeof v === "number" && Number.isFini
 const s = (v: unknown): string => (typeof v === "string" ? v : "");
 
 /** One drift or reference event as a sentence. */
-export function eventText(ev: ApiEvent, m: Pick<Mapping, "unit">): string {
+export function eventText(ev: ApiEvent, m: Pick<Mapping, "unit" | "signal_unit">): string {
   const d = ev.data;
   const unit = s(d.unit) || m.unit;
-  const size = `${qty(n(d.offset_x), unit)} (${sig(n(d.offset_s))} in signal units)`;
+  const size = `${qty(n(d.offset_x), unit)} (${sig(n(d.offset_s))} ${m.signal_unit})`;
   switch (ev.kind) {
     case "drift.detected": {
       const how =
@@ -373,8 +373,8 @@ export function eventText(ev: ApiEvent, m: Pick<Mapping, "unit">): string {
     case "reference.checked": {
       const off = n(d.offset);
       return d.within_noise_band
-        ? `Reference check: the sensor reads ${num(n(d.s_raw))} at the reference (s_ref ${num(n(d.s_ref))}, ${sig(off)}), inside the noise band: no drift.`
-        : `Reference check: the sensor reads ${num(n(d.s_raw))} at the reference, ${sig(off)} from s_ref ${num(n(d.s_ref))}: outside the noise band, so it has drifted.`;
+        ? `Reference check: the sensor reads ${num(n(d.s_raw))} ${m.signal_unit} at the reference (s_ref ${num(n(d.s_ref))}, ${sig(off)}), inside the noise band: no drift.`
+        : `Reference check: the sensor reads ${num(n(d.s_raw))} ${m.signal_unit} at the reference, ${sig(off)} from s_ref ${num(n(d.s_ref))}: outside the noise band, so it has drifted.`;
     }
     case "reference.recorded": {
       const prev = (d.previous ?? {}) as { s_ref?: unknown };

@@ -123,7 +123,7 @@ export function FitQuality({ mapping, fn }: { mapping: Mapping; fn: ChangeFuncti
       )}
       <div className="fit-facts">
         <div data-testid="noise-sigma" data-source={mapping.noise_sigma_source}>
-          <span className="muted">Noise of one reading:</span> σ = <b>{num(mapping.noise_sigma)}</b> sensor units,{" "}
+          <span className="muted">Noise of one reading:</span> σ = <b>{num(mapping.noise_sigma)}</b> {mapping.signal_unit},{" "}
           {NOISE_SOURCES[mapping.noise_sigma_source] ?? mapping.noise_sigma_source}.
         </div>
         {a && (

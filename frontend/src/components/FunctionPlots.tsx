@@ -121,14 +121,18 @@ export function ChangeFunctionPlot({
   highlight,
   before,
   height = 340,
+  signalUnit = "",
 }: {
   fn: ChangeFunction;
   tuples: PlotTuple[];
   highlight?: number | null;
   before?: ChangeFunction | null;
   height?: number;
+  /** the mapping's signal_unit */
+  signalUnit?: string;
 }) {
   const unit = fn.unit;
+  const su = signalUnit ? ` ${signalUnit}` : "";
   const wrap = useRef<HTMLDivElement>(null);
   const beforeS = useMemo(() => (before ? curveAt(before, fn.curve.x) : fn.curve.x.map(() => null)), [before, fn]);
   const state = useRef({ fn, tuples, highlight, beforeS });
@@ -197,7 +201,7 @@ export function ChangeFunctionPlot({
     },
     axes: [
       { ...AXIS, font: FONT, labelFont: FONT, label: `Part displaced from the reference, x (${unitSymbol(unit)})` },
-      { ...AXIS, font: FONT, labelFont: FONT, label: "Signal change from the reference, s", size: 60 },
+      { ...AXIS, font: FONT, labelFont: FONT, label: `Signal change from the reference, s${signalUnit ? ` (${signalUnit})` : ""}`, size: 60 },
     ],
     series: [
       {},
@@ -342,11 +346,11 @@ export function ChangeFunctionPlot({
 
   return (
     <div className="plot-wrap" ref={wrap} data-testid="function-plot">
-      <Chart build={build} data={data} height={height} rebuild={`${unit}`} onChart={(u) => (plotRef.current = u)} />
+      <Chart build={build} data={data} height={height} rebuild={`${unit} ${signalUnit}`} onChart={(u) => (plotRef.current = u)} />
       <div className="plot-readout">
         {cursor ? (
           <>
-            At x = <b>{qty(cursor.x, unit)}</b> the estimate expects a signal change of <b>{sig(cursor.s)}</b>
+            At x = <b>{qty(cursor.x, unit)}</b> the estimate expects a signal change of <b>{sig(cursor.s)}{su}</b>
             {before && cursor.before != null ? (
               <>
                 ; before the drift: <b>{sig(cursor.before)}</b>
@@ -358,7 +362,7 @@ export function ChangeFunctionPlot({
           <>Point at a tuple to see where it came from.</>
         )}
       </div>
-      {hover && <TupleTip t={hover.t} unit={unit} left={hover.left} top={hover.top} flip={hover.left > (wrap.current?.clientWidth ?? 0) / 2} />}
+      {hover && <TupleTip t={hover.t} unit={unit} signalUnit={signalUnit} left={hover.left} top={hover.top} flip={hover.left > (wrap.current?.clientWidth ?? 0) / 2} />}
     </div>
   );
 }
@@ -370,7 +374,7 @@ export function provenance(t: Tuple): string {
   return "–";
 }
 
-function TupleTip({ t, unit, left, top, flip }: { t: PlotTuple; unit: string; left: number; top: number; flip?: boolean }) {
+function TupleTip({ t, unit, signalUnit, left, top, flip }: { t: PlotTuple; unit: string; signalUnit: string; left: number; top: number; flip?: boolean }) {
   const src = sourceInfo(t.source);
   return (
     <div className={`tip${flip ? " flip" : ""}`} style={{ left, top }} role="tooltip" data-testid="tuple-tip">
@@ -379,7 +383,7 @@ function TupleTip({ t, unit, left, top, flip }: { t: PlotTuple; unit: string; le
         {!t.shownActive && <span className="tag grey">discarded</span>}
       </div>
       <div>
-        x = <b>{qty(t.x, unit)}</b>, s = <b>{sig(t.s)}</b>
+        x = <b>{qty(t.x, unit)}</b>, s = <b>{sig(t.s)}{signalUnit ? ` ${signalUnit}` : ""}</b>
       </div>
       <div data-testid="tip-uncertainty">
         {censored(t) ? (
@@ -401,7 +405,7 @@ function TupleTip({ t, unit, left, top, flip }: { t: PlotTuple; unit: string; le
 }
 
 /** x = f⁻¹(s): what the robot is told for a signal, with the expected error around it. */
-export function InversePlot({ fn, height = 340 }: { fn: ChangeFunction; height?: number }) {
+export function InversePlot({ fn, height = 340, signalUnit = "" }: { fn: ChangeFunction; height?: number; signalUnit?: string }) {
   const unit = fn.unit;
   const state = useRef(fn);
   state.current = fn;
@@ -433,7 +437,7 @@ export function InversePlot({ fn, height = 340 }: { fn: ChangeFunction; height?:
       },
     },
     axes: [
-      { ...AXIS, font: FONT, labelFont: FONT, label: "Signal change the controller reads, s" },
+      { ...AXIS, font: FONT, labelFont: FONT, label: `Signal change the controller reads, s${signalUnit ? ` (${signalUnit})` : ""}` },
       { ...AXIS, font: FONT, labelFont: FONT, label: `Correction the robot is told, x (${unitSymbol(unit)})`, size: 60 },
     ],
     series: [
@@ -464,11 +468,11 @@ export function InversePlot({ fn, height = 340 }: { fn: ChangeFunction; height?:
 
   return (
     <div className="plot-wrap" data-testid="inverse-plot">
-      <Chart build={build} data={data} height={height} rebuild={unit} />
+      <Chart build={build} data={data} height={height} rebuild={`${unit} ${signalUnit}`} />
       <div className="plot-readout">
         {cursor ? (
           <>
-            A signal change of <b>{sig(cursor.s)}</b>{" "}
+            A signal change of <b>{sig(cursor.s)}{signalUnit ? ` ${signalUnit}` : ""}</b>{" "}
             {Math.abs(cursor.s) <= fn.noise_band ? (
               <>is inside the noise band: no change, the robot stays at the reference.</>
             ) : (

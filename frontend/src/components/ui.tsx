@@ -27,7 +27,8 @@ export function WriteButton({
   );
 }
 
-/** A labelled form field with inline help and the API's message for it. */
+/** A labelled form field with inline help and the problem with its value (the form's own check
+ * or the API's message for it). */
 export function Field({
   label,
   help,
@@ -39,7 +40,7 @@ export function Field({
 }: {
   label: ReactNode;
   help?: ReactNode;
-  error?: string;
+  error?: ReactNode;
   hint?: ReactNode;
   children: (id: string, describedBy: string) => ReactNode;
   wide?: boolean;

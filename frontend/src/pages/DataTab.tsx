@@ -77,13 +77,13 @@ async function exportTuples(m: Mapping, format: "csv" | "json") {
   const tuples = await api("list_tuples", { path: { mapping_id: m.id }, query: { limit: 100000 } });
   const name = `changecal-${slug(m.name)}-tuples.${format}`;
   if (format === "json") return download(name, "application/json", JSON.stringify({ mapping: m, tuples }, null, 2));
-  const header = ["id", "x", "s", "x_uncertainty", "unit", "source", "active", "attempt_id", "loop_id", "reference_id", "created_at", "actor", "note", "discard_reason"];
+  const header = ["id", "x", "s", "x_uncertainty", "unit", "signal_unit", "source", "active", "attempt_id", "loop_id", "reference_id", "created_at", "actor", "note", "discard_reason"];
   download(
     name,
     "text/csv",
     toCsv(
       header,
-      tuples.map((t) => [t.id, t.x, t.s, t.x_uncertainty, m.unit, t.source, t.active, t.attempt_id, t.loop_id, t.reference_id, t.created_at, t.actor, t.note, t.discard_reason]),
+      tuples.map((t) => [t.id, t.x, t.s, t.x_uncertainty, m.unit, m.signal_unit, t.source, t.active, t.attempt_id, t.loop_id, t.reference_id, t.created_at, t.actor, t.note, t.discard_reason]),
     ),
   );
 }
@@ -281,7 +281,8 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
         <h3>Export</h3>
         <p className="muted">
           Everything ChangeCal has learned for {mapping.name}, or everything that happened, as a spreadsheet (CSV) or as data (JSON). Displacements
-          are in {unitSymbol(unit)}, signals in sensor units relative to the reference.
+          are in {unitSymbol(unit)}, signals in {mapping.signal_unit} relative to the reference (the columns <code>unit</code> and{" "}
+          <code>signal_unit</code> say so in the file).
         </p>
         <div className="row wrap">
           <button className="btn" data-nav="" data-testid="export-tuples-csv" onClick={() => exportTuples(mapping, "csv").catch((e) => setExportError(messageOf(e)))}>
@@ -304,8 +305,8 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
         <h3>Import seed points</h3>
         <p>
           Known points of the sensor's curve give ChangeCal a head start, e.g. read off the sensor's datasheet or measured once by hand. One row per
-          point: the displacement <code>x</code> in {unitSymbol(unit)} from the reference and either the signal change <code>s</code> (sensor
-          units, relative to the reference) or the raw readings ({mapping.channels.map((c) => <code key={c}>{c}</code>)}) — raw readings need the
+          point: the displacement <code>x</code> in {unitSymbol(unit)} from the reference and either the signal change <code>s</code> (in{" "}
+          {mapping.signal_unit}, relative to the reference) or the raw readings ({mapping.channels.map((c) => <code key={c}>{c}</code>)}) — raw readings need the
           reference to be recorded. An optional <code>note</code> column is kept with each point.
         </p>
         <Explain summary="Example file">
@@ -379,7 +380,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
                       {preview.values && nErr === 0 && (
                         <>
                           <th className="num">Stored: x ({unitSymbol(unit)})</th>
-                          <th className="num">Stored: s</th>
+                          <th className="num">Stored: s ({mapping.signal_unit})</th>
                         </>
                       )}
                       <th>Check</th>

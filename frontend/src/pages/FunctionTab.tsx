@@ -169,11 +169,11 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         <Stat label="Estimator" value={estimatorStat(mapping, f).value} sub={estimatorStat(mapping, f).sub} testid="estimator-stat" />
         <Stat
           label="Noise band"
-          value={<span className={f.warning ? "warn-text" : ""}>±{num(f.noise_band)}</span>}
+          value={<span className={f.warning ? "warn-text" : ""}>±{num(f.noise_band)} {mapping.signal_unit}</span>}
           sub={
             f.noise_band_share != null
-              ? `sensor units: no change inside · ${Math.round(Math.min(f.noise_band_share, 1) * 100)} % of the signal's span`
-              : "sensor units: no change inside"
+              ? `no change inside · ${Math.round(Math.min(f.noise_band_share, 1) * 100)} % of the signal's span`
+              : "no change inside"
           }
           testid="noise-band-stat"
         />
@@ -245,7 +245,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
       <div className="plots">
         <section className="card">
           <h3>What the sensor shows for a displacement</h3>
-          <ChangeFunctionPlot fn={f} tuples={plotTuples} highlight={highlight} before={beforeFn} />
+          <ChangeFunctionPlot fn={f} tuples={plotTuples} highlight={highlight} before={beforeFn} signalUnit={mapping.signal_unit} />
           <div className="legend">
             <span>
               <span className="line" /> estimate{beforeFn ? " now" : ""}
@@ -291,11 +291,11 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
           {beforeFn && episode && (
             <p className="drift-compare small" data-testid="drift-compare">
               <b style={{ color: BEFORE_COLOUR }}>Drift {episode.status === "open" ? "detected" : episode.status}</b> {when(episode.detected_at)}: the
-              sensor was off by {driftSize(episode)}.{" "}
+              sensor was off by {driftSize(episode, mapping.signal_unit)}.{" "}
               {gap ? (
                 <>
                   Where points were learned, the curves now and before differ by up to {sig(gap.d)} (at x = {qty(gap.x, unit)}); the noise
-                  band is ±{num(f.noise_band)}.{" "}
+                  band is ±{num(f.noise_band)} {mapping.signal_unit}.{" "}
                   {Math.abs(gap.d) > 2 * f.noise_band
                     ? "The curve itself has changed, not only its offset."
                     : episode.actions.some((a) => a.action === "re_referenced")
@@ -308,7 +308,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         </section>
         <section className="card">
           <h3>What the robot is told for a signal</h3>
-          <InversePlot fn={f} />
+          <InversePlot fn={f} signalUnit={mapping.signal_unit} />
           <div className="legend">
             <span>
               <span className="line" /> correction
@@ -328,7 +328,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
       <Explain summary="How to read these two plots">
         <p>
           Each dot is one point ChangeCal has learned: the part was displaced by x ({unitSymbol(unit)}) from the reference when the signal had
-          changed by s. Colours say how it was learned; older points are paler. A filled dot is exact (a search, a person, a loop, a seed);
+          changed by s ({mapping.signal_unit}). Colours say how it was learned; older points are paler. A filled dot is exact (a search, a person, a loop, a seed);
           a ring on a horizontal bar is a right guess: the part was somewhere within ± the tolerance of the estimate, and ChangeCal learns it
           as that interval, not as the estimate itself. The blue line is the current estimate through them (and through
           the reference, the black diamond). The robot uses the right-hand plot: a signal in, a correction out, with the error to expect shaded.
@@ -362,6 +362,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         title={at === null ? "Learned points" : "Learned points at that moment"}
         tuples={[...active].filter(keep).reverse()}
         unit={unit}
+        signalUnit={mapping.signal_unit}
         onHover={setHighlight}
         onToggle={toggle}
         busyId={busyId}
@@ -373,6 +374,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
           title="Discarded (kept, not used by the estimate)"
           tuples={[...(at === null ? allDiscarded.map((t) => ({ ...t, shownActive: false, age: 1 })) : discarded)].filter(keep).reverse()}
           unit={unit}
+          signalUnit={mapping.signal_unit}
           onHover={setHighlight}
           onToggle={toggle}
           busyId={busyId}
@@ -387,6 +389,7 @@ function TupleTable({
   title,
   tuples,
   unit,
+  signalUnit,
   onHover,
   onToggle,
   busyId,
@@ -396,6 +399,7 @@ function TupleTable({
   title: string;
   tuples: PlotTuple[];
   unit: string;
+  signalUnit: string;
   onHover: (id: number | null) => void;
   onToggle: (t: Tuple) => void;
   busyId: number | null;
@@ -420,7 +424,7 @@ function TupleTable({
                 <th>How</th>
                 <th className="num">Displacement x</th>
                 <th className="num" title="0: x is exact; otherwise the part was within x ± this">Uncertainty</th>
-                <th className="num">Signal change s</th>
+                <th className="num">Signal change s ({signalUnit})</th>
                 <th>From</th>
                 <th>By</th>
                 <th />

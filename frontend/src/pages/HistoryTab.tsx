@@ -165,7 +165,7 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
             it.kind === "attempt" ? (
               <AttemptItem key={`a${it.x.id}`} a={it.x} mapping={mapping} />
             ) : it.kind === "loop" ? (
-              <LoopItem key={`l${it.x.id}`} l={it.x} unit={mapping.unit} noise={mapping.noise_band} />
+              <LoopItem key={`l${it.x.id}`} l={it.x} unit={mapping.unit} noise={mapping.noise_band} signalUnit={mapping.signal_unit} />
             ) : (
               <EventItem key={`e${it.x.id}`} ev={it.x} mapping={mapping} />
             ),
@@ -198,7 +198,7 @@ function AttemptItem({ a, mapping }: { a: Attempt; mapping: Mapping }) {
         </summary>
         <ul className="tl-steps">
           <li>
-            {when(a.created_at)} — readings {Object.entries(a.readings).map(([k, v]) => `${k} = ${v}`).join(", ")}; signal change {sig(a.s_act)}; estimate{" "}
+            {when(a.created_at)} — readings {Object.entries(a.readings).map(([k, v]) => `${k} = ${v}`).join(", ")}; signal change {sig(a.s_act)} {mapping.signal_unit}; estimate{" "}
             {qty(a.x_est, mapping.unit)} → move to {qty(a.p_est, mapping.unit, { sign: false })}
             {a.clamped ? " (cut to the range)" : ""}; expected error ±{qty(a.expected_error, mapping.unit, { sign: false })}.
           </li>
@@ -226,7 +226,7 @@ function AttemptItem({ a, mapping }: { a: Attempt; mapping: Mapping }) {
   );
 }
 
-function LoopItem({ l, unit, noise }: { l: Loop; unit: string; noise: number }) {
+function LoopItem({ l, unit, noise, signalUnit }: { l: Loop; unit: string; noise: number; signalUnit: string }) {
   const o = outcome(l.status);
   return (
     <li className={`tl-item ${o.cls}`} data-loop={l.id}>
@@ -249,7 +249,7 @@ function LoopItem({ l, unit, noise }: { l: Loop; unit: string; noise: number }) 
               <th>Step</th>
               <th>Time</th>
               <th className="num">Correction so far</th>
-              <th className="num">Signal change</th>
+              <th className="num">Signal change ({signalUnit})</th>
               <th className="num">Next move</th>
               <th>How the move was chosen</th>
             </tr>

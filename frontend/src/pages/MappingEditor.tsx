@@ -1,9 +1,11 @@
-import { useEffect, useMemo, useRef, useState, type FormEvent } from "react";
+import { useEffect, useMemo, useRef, useState, type FocusEvent, type FormEvent, type ReactNode } from "react";
 import { api, ApiError, messageOf, type Mapping } from "../api/client";
 import { COORDINATES, derivedTolerance, ESTIMATORS, estimatorInfo, num, parseNumber, qty, unitSymbol } from "../format";
 import { go, useCan } from "../hooks";
 import { POLICIES, policyInfo } from "../components/Drift";
 import { Explain, Field, Notice, WriteButton } from "../components/ui";
+import { checkExpression } from "../expression";
+import { expressionProblem, isProblem, nameRule, numberRule, ProblemText, serverProblems, show, type Problem, type Problems } from "../forms";
 
 interface Form {
   name: string;
@@ -12,6 +14,7 @@ interface Form {
   coordinate: string;
   unit: string;
   signal: string;
+  signal_unit: string;
   noise_band: string;
   motion_alters_signal: boolean | null;
   range_lo: string;
@@ -35,6 +38,7 @@ const EMPTY: Form = {
   coordinate: "translation_x",
   unit: "",
   signal: "",
+  signal_unit: "counts",
   noise_band: "",
   motion_alters_signal: null,
   range_lo: "",
@@ -85,6 +89,7 @@ function fromMapping(m: Mapping): Form {
     coordinate: m.coordinate,
     unit: m.unit,
     signal: m.signal,
+    signal_unit: m.signal_unit,
     noise_band: String(m.noise_band),
     motion_alters_signal: m.motion_alters_signal,
     range_lo: String(m.range_lo),
@@ -114,6 +119,7 @@ function toBody(f: Form): Record<string, unknown> {
     task_frame: f.task_frame,
     coordinate: f.coordinate,
     signal: f.signal,
+    signal_unit: f.signal_unit.trim(),
     estimator: f.estimator,
     check_by: f.check_by,
     confirm_positions: f.confirm_positions,
@@ -133,6 +139,89 @@ function toBody(f: Form): Record<string, unknown> {
 }
 
 const capitalise = (t: string) => t.charAt(0).toUpperCase() + t.slice(1);
+
+/** The fields' labels, as the messages name them (never `range_hi`). */
+export const MAPPING_LABELS: Record<string, string> = {
+  name: "the name",
+  description: "the description",
+  task_frame: "the task frame",
+  cell: "the cell",
+  coordinate: "the coordinate",
+  unit: "the unit",
+  signal: "the signal",
+  signal_unit: "the signal unit",
+  noise_band: "the noise band",
+  motion_alters_signal: "whether the robot's motion alters the signal",
+  range_lo: "the lower end of the range",
+  range_hi: "the upper end of the range",
+  tolerance: "the tolerance",
+  estimator: "the curve",
+  initial_slope: "the first guess",
+  check_by: "who checks",
+  confirm_positions: "confirm found positions",
+  max_loop_steps: "the most moves per loop",
+  drift_policy: "what ChangeCal does about a drift",
+  drift_window: "the newest points used",
+  drift_window_age_s: "the age limit",
+  drift_half_life: "the half-life",
+};
+
+/** Every problem of the form at once, by field: the API's rules (MappingBase, the service's
+ * range and tolerance checks) in the form's words. Only the fields the form shows are checked. */
+export function mappingProblems(f: Form, unit: string): Problems {
+  const out: Problems = {};
+  const put = (k: keyof Form, p: Problem | undefined) => {
+    if (p && !out[k]) out[k] = p;
+  };
+  const numberOf = (k: keyof Form, opts: Parameters<typeof numberRule>[1]): number | undefined => {
+    const r = numberRule(f[k] as string, opts);
+    if (isProblem(r)) put(k, r);
+    return typeof r === "number" ? r : undefined;
+  };
+  const su = f.signal_unit.trim();
+  put("name", nameRule(f.name, { label: "the name", required: "Give the mapping a name", max: 200 }));
+  put("task_frame", nameRule(f.task_frame, { label: "the task frame", required: "Name the task frame the part moves in, e.g. conveyor or world", max: 200 }));
+  if (f.unit.trim()) put("unit", nameRule(f.unit, { label: "the unit", required: "", max: 20 }));
+  if (f.description.length > 2000) put("description", { message: `The description is too long: at most 2000 characters (it has ${f.description.length})` });
+  if (!f.signal.trim()) put("signal", { message: "Name at least one channel, e.g. sensor1 or force" });
+  else {
+    const e = checkExpression(f.signal);
+    if ("problem" in e) put("signal", expressionProblem(e, f.signal));
+  }
+  put("signal_unit", nameRule(f.signal_unit, { label: "the signal unit", required: "Give the signal unit, e.g. N for a force sensor, V, or counts", max: 20 }));
+  numberOf("noise_band", {
+    label: "the noise band",
+    required: `Give the noise band: the smallest change of the signal that counts, e.g. ${su === "N" ? "0.3" : "5"}${su ? ` ${su}` : ""}`,
+    gt: 0,
+    unit: su,
+  });
+  if (f.motion_alters_signal === null) put("motion_alters_signal", { message: "Choose whether the robot's motion alters the signal" });
+  const lo = numberOf("range_lo", { label: "the lower end of the range", required: "Give the lower end of the range: how far the robot may correct in the negative direction (0 for none)" });
+  const hi = numberOf("range_hi", { label: "the upper end of the range", required: "Give the upper end of the range: how far the robot may correct in the positive direction" });
+  const q = (v: number) => (unit === "°" ? `${show(v)}°` : `${show(v)} ${unit}`);
+  if (lo !== undefined && hi !== undefined) {
+    if (!(lo < hi)) put("range_hi", { message: `The upper end of the range (${q(hi)}) must be above the lower end (${q(lo)})` });
+    else if (!(lo <= 0 && 0 <= hi))
+      put("range_lo", { message: `The range must include 0, the reference itself: ${q(lo)} to ${q(hi)} does not (e.g. ${q(Math.min(lo, 0))} to ${q(Math.max(hi, 0))})` });
+  }
+  const tol = numberOf("tolerance", { label: "the tolerance", gt: 0, unit });
+  // against the span even while the range is upside down: every problem at once
+  if (tol !== undefined && lo !== undefined && hi !== undefined && lo !== hi && tol > Math.abs(hi - lo))
+    put("tolerance", { message: `The tolerance (±${q(tol)}) must be at most the range's span (${q(Math.abs(hi - lo))})` });
+  const slope = numberOf("initial_slope", { label: "the first guess", required: "Give a first guess of the slope (1 is fine)" });
+  if (slope === 0) put("initial_slope", { message: "The first guess must not be 0: a flat line tells no correction" });
+  if (f.motion_alters_signal) {
+    const steps = numberOf("max_loop_steps", { label: "the most moves per loop", required: "Give the most moves per loop, e.g. 20", integer: true });
+    if (steps !== undefined && !(steps >= 1 && steps <= 100)) put("max_loop_steps", { message: "The most moves per loop must be from 1 to 100" });
+  }
+  if (f.drift_policy === "window") {
+    const w = numberOf("drift_window", { label: "the newest points used", required: "Give how many of the newest points are used, e.g. 50", integer: true, ge: 2, le: 10_000_000 });
+    void w;
+    numberOf("drift_window_age_s", { label: "the age limit", required: "Give the age limit in seconds (0: none)", ge: 0, le: 1e9 });
+  }
+  if (f.drift_policy === "forgetting") numberOf("drift_half_life", { label: "the half-life", required: "Give the half-life, e.g. 30 points", gt: 0, le: 1e9 });
+  return out;
+}
 
 /** The noise-band helper: a few readings at rest → a suggested band. */
 function NoiseHelper({ onUse }: { onUse: (v: string) => void }) {
@@ -190,8 +279,15 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
     shown.current = initial;
     // eslint-disable-next-line react-hooks/exhaustive-deps
   }, [initialKey]);
-  const [errors, setErrors] = useState<Record<string, string>>({});
-  const [summary, setSummary] = useState<string | null>(null);
+  // The service's problems by field (cleared when the field changes), the fields whose own
+  // problems are shown (left once, or all after a submit), and a request to focus the first.
+  const [server, setServer] = useState<Problems>({});
+  const [touched, setTouched] = useState<Set<string>>(() => new Set());
+  const [submitted, setSubmitted] = useState(false);
+  const [focusTick, setFocusTick] = useState(0);
+  const formRef = useRef<HTMLFormElement>(null);
+  const [summary, setSummary] = useState<ReactNode>(null);
+  const [summaryTitle, setSummaryTitle] = useState("The service did not accept this");
   const [saved, setSaved] = useState<string | null>(null);
   const [busy, setBusy] = useState(false);
   const can = useCan("operator");
@@ -211,17 +307,70 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
       ? mapping.tolerance
       : derivedTolerance(asNumber(f.noise_band), asNumber(f.initial_slope || "1"), asNumber(f.range_lo), asNumber(f.range_hi));
   const toleranceSet = f.tolerance.trim() !== "";
+  const signalUnit = f.signal_unit.trim() || "signal units";
+  const problems = useMemo(() => mappingProblems(f, unit), [f, unit]);
+  // What is shown by each field: the service's word until the field changes, else the form's own
+  // check once the field was left (or the form submitted), updated as you type.
+  const errors: Record<string, ReactNode> = {};
+  for (const k of new Set([...Object.keys(problems), ...Object.keys(server)])) {
+    const p = server[k] ?? ((submitted || touched.has(k)) && problems[k]);
+    if (p) errors[k] = <ProblemText p={p} testid={k} />;
+  }
+  const RANGE = ["range_lo", "range_hi", "tolerance"];
   const set = <K extends keyof Form>(k: K, v: Form[K]) => {
     setF((old) => ({ ...old, [k]: v }));
     setSaved(null);
+    // the service's message about this field (and about the range it is a part of) is old now
+    setServer((old) => {
+      const gone = RANGE.includes(k) ? RANGE : [k];
+      if (!gone.some((g) => g in old)) return old;
+      const next = { ...old };
+      for (const g of gone) delete next[g];
+      return next;
+    });
   };
+  const touch = (e: FocusEvent<HTMLFormElement>) => {
+    const name = (e.target as EventTarget & { name?: string }).name;
+    if (name && name in EMPTY && !touched.has(name)) setTouched((old) => new Set(old).add(name));
+  };
+  const reset = (to: Form) => {
+    setF(to);
+    setServer({});
+    setTouched(new Set());
+    setSubmitted(false);
+    setSummary(null);
+  };
+  // After a refused submit: the first field with a problem, in the order of the form, gets the focus.
+  useEffect(() => {
+    if (!focusTick) return;
+    const first = formRef.current?.querySelector<HTMLElement>('[aria-invalid="true"]');
+    if (first) {
+      first.closest("details")?.setAttribute("open", "");
+      first.focus();
+      first.scrollIntoView({ block: "center" });
+    }
+  }, [focusTick]);
 
   async function submit(e: FormEvent) {
     e.preventDefault();
-    setBusy(true);
-    setErrors({});
     setSummary(null);
     setSaved(null);
+    setServer({});
+    setSubmitted(true);
+    const own = Object.keys(problems);
+    if (own.length) {
+      setSummaryTitle("Not sent yet");
+      const hidden = own.filter((k) => !formRef.current?.querySelector(`[data-field="${k}"]`));
+      setSummary(
+        <>
+          {own.length === 1 ? "One value needs a change" : `${own.length} values need a change`}, see the message{own.length === 1 ? "" : "s"} by the field
+          {own.length === 1 ? "" : "s"}.{hidden.map((k) => ` ${problems[k].message}.`).join("")}
+        </>,
+      );
+      setFocusTick((t) => t + 1);
+      return;
+    }
+    setBusy(true);
     try {
       let result: Mapping;
       if (mapping) {
@@ -244,16 +393,22 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
       if (!mapping) go(`mappings/${result.id}/reference`);
     } catch (err) {
       if (err instanceof ApiError) {
-        const by = err.byField();
-        const known = new Set<string>([...Object.keys(EMPTY)]);
-        setErrors(by);
-        const unplaced = err.errors.filter((x) => !known.has(x.field));
+        setSummaryTitle("The service did not accept this");
+        const by = serverProblems(err, MAPPING_LABELS, problems, f as unknown as Record<string, unknown>);
+        setServer(by);
+        // a field the form does not show (the cell, a hidden setting) is said here, in words
+        const unplaced = Object.keys(by).filter((k) => !formRef.current?.querySelector(`[data-field="${k}"]`));
+        const n = Object.keys(by).length;
         setSummary(
-          err.errors.length && !unplaced.length
-            ? `Not saved: ${err.errors.length === 1 ? "one value needs" : `${err.errors.length} values need`} a change, see the message${err.errors.length === 1 ? "" : "s"} by the field${err.errors.length === 1 ? "" : "s"}.`
-            : `Not saved: ${unplaced.length ? unplaced.map((x) => `${x.field}: ${x.message}`).join("; ") : err.detail}`,
+          n && !unplaced.length
+            ? `Not saved: ${n === 1 ? "one value needs" : `${n} values need`} a change, see the message${n === 1 ? "" : "s"} by the field${n === 1 ? "" : "s"}.`
+            : `Not saved: ${unplaced.length ? unplaced.map((k) => by[k].message).join("; ") : err.detail}`,
         );
-      } else setSummary(messageOf(err));
+        setFocusTick((t) => t + 1);
+      } else {
+        setSummaryTitle("The service did not accept this");
+        setSummary(messageOf(err));
+      }
     } finally {
       setBusy(false);
     }
@@ -275,7 +430,7 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
   const numeric = { inputMode: "decimal", autoComplete: "off" };
 
   return (
-    <form className="editor" onSubmit={submit} noValidate data-testid="mapping-editor">
+    <form className="editor" onSubmit={submit} onBlur={touch} noValidate data-testid="mapping-editor" ref={formRef}>
       {!mapping && (
         <div className="examples">
           New to this? Start from one of the paper's two examples (a steel rod on a belt, seen by two infrared distance sensors):{" "}
@@ -286,7 +441,7 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
               className="btn small"
               data-write=""
               disabled={!can}
-              onClick={() => setF({ ...EMPTY, ...EXAMPLES[k] })}
+              onClick={() => reset({ ...EMPTY, ...EXAMPLES[k] })}
             >
               {k}
             </button>
@@ -342,10 +497,23 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
               </>
             }
           >
-            {text("signal", { placeholder: "e.g. sensor1", spellCheck: false })}
+            {text("signal", { placeholder: "e.g. sensor1", spellCheck: false, autoComplete: "off" })}
           </Field>
           <Field
-            label="Noise band (sensor units)"
+            label="Signal unit"
+            error={errors.signal_unit}
+            testid="signal_unit"
+            help={
+              <>
+                What the signal is measured in: <code>N</code> for a force sensor, <code>V</code>, <code>mm</code>, or <code>counts</code> for a raw
+                ADC reading (the paper's infrared sensors). The noise band, the reference and every signal are shown in it.
+              </>
+            }
+          >
+            {text("signal_unit", { placeholder: "e.g. N", autoComplete: "off", maxLength: 40 })}
+          </Field>
+          <Field
+            label={`Noise band (${signalUnit})`}
             error={errors.noise_band}
             testid="noise_band"
             help={
@@ -380,6 +548,7 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
                   type="radio"
                   name="motion_alters_signal"
                   value="no"
+                  aria-invalid={errors.motion_alters_signal ? true : undefined}
                   checked={f.motion_alters_signal === false}
                   disabled={!can}
                   data-write=""
@@ -397,6 +566,7 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
                   type="radio"
                   name="motion_alters_signal"
                   value="yes"
+                  aria-invalid={errors.motion_alters_signal ? true : undefined}
                   checked={f.motion_alters_signal === true}
                   disabled={!can}
                   data-write=""
@@ -602,10 +772,10 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
             )}
           </Field>
           <Field
-            label={`First guess: signal change per ${unit}`}
+            label={`First guess: signal change (${signalUnit}) per ${unit}`}
             error={errors.initial_slope}
             testid="initial_slope"
-            help={`Before anything is learned, ChangeCal assumes a straight line: this many sensor units per ${unit}. A rough guess is enough, 1 is the paper's deliberately bad start; it must not be 0.`}
+            help={`Before anything is learned, ChangeCal assumes a straight line: this many ${signalUnit} per ${unit}. A rough guess is enough, 1 is the paper's deliberately bad start; it must not be 0.`}
           >
             {text("initial_slope", numeric)}
           </Field>
@@ -613,17 +783,18 @@ export function MappingEditor({ mapping, onSaved }: { mapping?: Mapping; onSaved
       </details>
 
       {summary && (
-        <Notice kind="error" title="The service did not accept this">
+        <Notice kind="error" title={summaryTitle}>
           <span data-testid="form-summary">{summary}</span>
         </Notice>
       )}
       {saved && <Notice kind="ok">{saved}</Notice>}
       <div className="actions">
-        <WriteButton type="submit" className="btn primary" busy={busy}>
+        {/* no focus on mouse down: leaving the field would show its problem and move the button away under the pointer */}
+        <WriteButton type="submit" className="btn primary" busy={busy} onMouseDown={(e) => e.preventDefault()}>
           {mapping ? "Save changes" : "Create mapping"}
         </WriteButton>
         {mapping && can && (
-          <button type="button" className="btn" data-nav="" onClick={() => { setF(initial); setErrors({}); setSummary(null); }}>
+          <button type="button" className="btn" data-nav="" onClick={() => reset(initial)}>
             Undo edits
           </button>
         )}

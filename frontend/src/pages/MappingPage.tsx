@@ -1,6 +1,9 @@
 import { api, messageOf, type ApiEvent, type Mapping } from "../api/client";
 import { DriftBanner } from "../components/Drift";
+import { ConnectPanel } from "../components/ConnectPanel";
 import { Sensors } from "../components/Sensors";
+import { SettingsFile } from "../components/SettingsFile";
+import { Verdict } from "../components/Verdict";
 import { Loading, Notice, Tabs, WriteButton } from "../components/ui";
 import { caseShort, caseText, coordinateLabel, num, qty, when } from "../format";
 import { go, useLiveRefresh, useResource } from "../hooks";
@@ -43,7 +46,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
             {m.name} <span className={`chip ${m.motion_alters_signal ? "loop" : "est"}`}>{caseShort(m)}</span>
           </h1>
           <p className="facts">
-            {coordinateLabel(m.coordinate)} in the <b>{m.task_frame}</b> frame · signal <code>{m.signal}</code> · noise band ±{num(m.noise_band)} · correction{" "}
+            {coordinateLabel(m.coordinate)} in the <b>{m.task_frame}</b> frame · signal <code>{m.signal}</code> · noise band ±{num(m.noise_band)} {m.signal_unit} · correction{" "}
             {qty(m.range_lo, m.unit)} … {qty(m.range_hi, m.unit)}
           </p>
           <p className="muted">
@@ -66,6 +69,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
         </div>
       </header>
 
+      <Verdict mapping={m} />
       <DriftBanner mapping={m} onChanged={mapping.reload} />
       {m.pending_steps > 0 && (
         <Notice kind="warn" title={`${m.pending_steps} step${m.pending_steps === 1 ? "" : "s"} wait${m.pending_steps === 1 ? "s" : ""} for a person`}>
@@ -80,6 +84,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
       )}
       {m.deleted_at && <Notice kind="warn">This mapping was deleted on {when(m.deleted_at)}. Its history stays readable; nothing new is learned.</Notice>}
       <Sensors mapping={m} onChanged={mapping.reload} />
+      <ConnectPanel mapping={m} />
 
       <Tabs tabs={TABS} active={active} onSelect={setTab} />
       <div className="tab-body">
@@ -112,6 +117,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
         {active === "settings" && (
           <section className="card">
             <MappingEditor mapping={m} onSaved={() => mapping.reload()} />
+            <SettingsFile mapping={m} onApplied={() => mapping.reload()} />
             <DeleteMapping m={m} />
           </section>
         )}

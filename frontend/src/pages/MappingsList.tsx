@@ -1,5 +1,6 @@
 import { allMappings, api, messageOf, type ChangeFunction, type Mapping, type Stats } from "../api/client";
 import { Loading, Notice, WriteButton } from "../components/ui";
+import { VerdictChip } from "../components/Verdict";
 import { caseShort, coordinateLabel, median, num, pct, qty, when } from "../format";
 import { go, useLiveRefresh, useResource } from "../hooks";
 
@@ -14,7 +15,7 @@ async function load(signal: AbortSignal): Promise<Row[]> {
   return Promise.all(
     mappings.map(async (m) => {
       const [fn, stats] = await Promise.all([
-        api("get_change_function", { path: { mapping_id: m.id }, query: { points: 101 }, signal }).catch(() => null),
+        api("get_change_function", { path: { mapping_id: m.id }, query: { points: 240 }, signal }).catch(() => null),
         api("get_stats", { path: { mapping_id: m.id }, signal }).catch(() => null),
       ]);
       return { m, fn, stats };
@@ -64,6 +65,7 @@ export function MappingsList() {
                 <th className="num" title="Of the last 20 executions: right first time (attempts) or aligned with one motion (loops)">
                   Last 20
                 </th>
+                <th title="Is it good enough? The last 20 executions and the expected error against the tolerance">Verdict</th>
                 <th className="num">Waiting for a person</th>
               </tr>
             </thead>
@@ -123,6 +125,9 @@ export function MappingsList() {
                           </div>
                         </>
                       )}
+                    </td>
+                    <td data-col="verdict">
+                      <VerdictChip verdict={stats?.verdict} />
                     </td>
                     <td className="num" data-col="pending">
                       {m.pending_steps ? (

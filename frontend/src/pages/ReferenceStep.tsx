@@ -1,8 +1,21 @@
-import { useState } from "react";
+import { useEffect, useRef, useState } from "react";
 import { allPages, api, ApiError, messageOf, type LatestReadings, type Mapping } from "../api/client";
 import { ago, coordinateLabel, num, parseNumber, qty, unitSymbol, when } from "../format";
 import { useCan, useNow, useResource } from "../hooks";
 import { Field, Notice, WriteButton } from "../components/ui";
+import { isProblem, numberRule, ProblemText, serverProblems, type Problems } from "../forms";
+
+/** The reference form's problems, all at once, in its own words. */
+function referenceProblems(channels: string[], readings: Record<string, string>, position: string, unit: string, signalUnit: string): Problems {
+  const out: Problems = {};
+  for (const c of channels) {
+    const r = numberRule(readings[c] ?? "", { label: `the reading of ${c}`, required: `Give the reading of ${c} (${signalUnit}): take the controller's latest readings, or type it` });
+    if (isProblem(r)) out[`readings.${c}`] = r;
+  }
+  const p = numberRule(position, { label: "the reference position", required: `Give the reference position p_ref: where the robot stands, in ${unit}` });
+  if (isProblem(p)) out.position = p;
+  return out;
+}
 
 /** The guided "record the reference" step: the robot at p_ref, the part where it belongs. */
 export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRecorded: (m: Mapping) => void }) {
@@ -16,8 +29,32 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
   );
   const [position, setPosition] = useState<string>(mapping.reference ? String(mapping.reference.position) : "");
   const [note, setNote] = useState("");
-  const [errors, setErrors] = useState<Record<string, string>>({});
+  const [server, setServer] = useState<Problems>({});
+  const [checked, setChecked] = useState(false);
+  const [focusTick, setFocusTick] = useState(0);
+  const box = useRef<HTMLDivElement>(null);
   const [summary, setSummary] = useState<string | null>(null);
+  const labels: Record<string, string> = {
+    position: "the reference position",
+    readings: "the readings",
+    note: "the note",
+    ...Object.fromEntries(mapping.channels.map((c) => [`readings.${c}`, `the reading of ${c}`])),
+  };
+  const problems = referenceProblems(mapping.channels, readings, position, unit, mapping.signal_unit);
+  // the service's word until the field changes; the form's own check after the first try
+  const shown: Problems = { ...(checked ? problems : {}), ...server };
+  const errors = Object.fromEntries(Object.entries(shown).map(([k, p]) => [k, <ProblemText key={k} p={p} />]));
+  const forget = (k: string) =>
+    setServer((old) => {
+      if (!(k in old) && !("readings" in old)) return old;
+      const next = { ...old };
+      delete next[k];
+      delete next.readings;
+      return next;
+    });
+  useEffect(() => {
+    if (focusTick) box.current?.querySelector<HTMLElement>('[aria-invalid="true"]')?.focus();
+  }, [focusTick]);
   const [done, setDone] = useState<string | null>(null);
   const [busy, setBusy] = useState(false);
 
@@ -28,6 +65,7 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
       const r = await api("get_latest_readings", { path: { mapping_id: mapping.id } });
       setLatest(r);
       setReadings(Object.fromEntries(mapping.channels.map((c) => [c, r.readings[c] !== undefined ? String(r.readings[c]) : ""])));
+      setServer({});
     } catch (err) {
       setLatest(null);
       setLatestError(messageOf(err));
@@ -35,10 +73,17 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
   }
 
   async function record() {
-    setBusy(true);
-    setErrors({});
+    setServer({});
     setSummary(null);
     setDone(null);
+    setChecked(true);
+    const n = Object.keys(problems).length;
+    if (n) {
+      setSummary(`Not recorded: ${n === 1 ? "one value needs" : `${n} values need`} a change, see the message${n === 1 ? "" : "s"} by the field${n === 1 ? "" : "s"}.`);
+      setFocusTick((t) => t + 1);
+      return;
+    }
+    setBusy(true);
     const body: Record<string, unknown> = {
       readings: Object.fromEntries(Object.entries(readings).map(([k, v]) => [k, parseNumber(v)]).filter(([, v]) => v !== undefined)),
       note,
@@ -48,13 +93,16 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
     try {
       const m = await api("record_reference", { path: { mapping_id: mapping.id }, body });
       setDone(
-        `Recorded: p_ref = ${qty(m.reference?.position, m.unit, { sign: false })}, reference signal ${num(m.reference?.s_ref)}. From now on every reading is compared with it.`,
+        `Recorded: p_ref = ${qty(m.reference?.position, m.unit, { sign: false })}, reference signal ${num(m.reference?.s_ref)} ${m.signal_unit}. From now on every reading is compared with it.`,
       );
       onRecorded(m);
     } catch (err) {
       if (err instanceof ApiError) {
-        setErrors(err.byField());
-        setSummary(err.errors.length ? "Not recorded: see the message by the field." : err.detail);
+        const by = serverProblems(err, labels, {}, {});
+        setServer(by);
+        const unplaced = Object.keys(by).filter((k) => !(k in labels));
+        setSummary(unplaced.length ? `Not recorded: ${unplaced.map((k) => by[k].message).join("; ")}` : err.errors.length ? "Not recorded: see the message by the field." : err.detail);
+        setFocusTick((t) => t + 1);
       } else setSummary(messageOf(err));
     } finally {
       setBusy(false);
@@ -63,7 +111,7 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
 
   const ref = mapping.reference;
   return (
-    <div className="reference-step" data-testid="reference-step">
+    <div className="reference-step" data-testid="reference-step" ref={box}>
       <ol className="steps">
         <li>
           <b>Put the part where it belongs</b> — the position your robot program was taught for (the rod exactly at the light barrier, not
@@ -89,17 +137,30 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
           )}
           <div className="readings-grid">
             {mapping.channels.map((c) => (
-              <Field key={c} label={<code>{c}</code>} error={errors[`readings.${c}`]} testid={`readings.${c}`}>
+              <Field
+                key={c}
+                label={
+                  <>
+                    <code>{c}</code> <span className="muted">({mapping.signal_unit})</span>
+                  </>
+                }
+                error={errors[`readings.${c}`]}
+                testid={`readings.${c}`}
+              >
                 {(id, d) => (
                   <input
                     id={id}
                     name={`readings.${c}`}
                     aria-describedby={d || undefined}
+                    aria-invalid={errors[`readings.${c}`] ? true : undefined}
                     inputMode="decimal"
                     value={readings[c] ?? ""}
                     disabled={!can}
                     data-write=""
-                    onChange={(e) => setReadings({ ...readings, [c]: e.target.value })}
+                    onChange={(e) => {
+                      setReadings({ ...readings, [c]: e.target.value });
+                      forget(`readings.${c}`);
+                    }}
                   />
                 )}
               </Field>
@@ -117,17 +178,24 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
                   id={id}
                   name="position"
                   aria-describedby={d || undefined}
+                  aria-invalid={errors.position ? true : undefined}
                   inputMode="decimal"
                   value={position}
                   disabled={!can}
                   data-write=""
-                  onChange={(e) => setPosition(e.target.value)}
+                  onChange={(e) => {
+                    setPosition(e.target.value);
+                    forget("position");
+                  }}
                 />
               )}
             </Field>
             <Field label="Note (optional)" error={errors.note} testid="note">
               {(id) => (
-                <input id={id} value={note} disabled={!can} data-write="" placeholder="e.g. after re-teaching the fixture" onChange={(e) => setNote(e.target.value)} />
+                <input id={id} value={note} disabled={!can} data-write="" placeholder="e.g. after re-teaching the fixture" onChange={(e) => {
+                  setNote(e.target.value);
+                  forget("note");
+                }} />
               )}
             </Field>
           </div>
@@ -162,7 +230,7 @@ export function ReferenceHistory({ mapping }: { mapping: Mapping }) {
           <th>Recorded</th>
           <th>p_ref</th>
           <th>Readings</th>
-          <th>Reference signal</th>
+          <th>Reference signal ({mapping.signal_unit})</th>
           <th>By</th>
           <th>Note</th>
         </tr>

@@ -1,4 +1,4 @@
-import { useState, type FormEvent } from "react";
+import { useRef, useState, type FormEvent } from "react";
 import { ApiError, authHeaders, type WhoAmI } from "../api/client";
 
 /** Asks for an API token where the service requires one; the token is kept in this browser. */
@@ -6,13 +6,21 @@ export function SignIn({ reason, onSignedIn, onCancel }: { reason?: string | nul
   const [token, setToken] = useState("");
   const [error, setError] = useState<string | null>(null);
   const [busy, setBusy] = useState(false);
+  const input = useRef<HTMLInputElement>(null);
 
   async function submit(e: FormEvent) {
     e.preventDefault();
-    setBusy(true);
     setError(null);
+    const t = token.trim();
+    // the service's tokens are "cc_" and 43 more characters: say so before asking it
+    const own = !t ? "Paste your API token: it starts with cc_" : !t.startsWith("cc_") ? "An API token starts with cc_: paste the whole token" : null;
+    if (own) {
+      setError(own);
+      input.current?.focus();
+      return;
+    }
+    setBusy(true);
     try {
-      const t = token.trim();
       const res = await fetch("/api/v1/whoami", { headers: { Accept: "application/json", ...authHeaders(t) } });
       const body = await res.json().catch(() => ({}));
       if (!res.ok) throw new ApiError(res.status, body.detail ?? `${res.status}`);
@@ -21,6 +29,7 @@ export function SignIn({ reason, onSignedIn, onCancel }: { reason?: string | nul
       setError(err instanceof ApiError && err.status === 401 ? "This token is not known to the service, or it was revoked." : (err as Error).message);
     } finally {
       setBusy(false);
+      input.current?.focus();
     }
   }
 
@@ -36,14 +45,29 @@ export function SignIn({ reason, onSignedIn, onCancel }: { reason?: string | nul
         <label className="field-label" htmlFor="token">
           API token
         </label>
-        <input id="token" name="token" type="password" autoComplete="off" placeholder="cc_…" value={token} onChange={(e) => setToken(e.target.value)} autoFocus />
+        <input
+          id="token"
+          name="token"
+          type="password"
+          autoComplete="off"
+          placeholder="cc_…"
+          value={token}
+          ref={input}
+          aria-invalid={error ? true : undefined}
+          aria-describedby={error ? "token-error" : undefined}
+          onChange={(e) => {
+            setToken(e.target.value);
+            setError(null);
+          }}
+          autoFocus
+        />
         {error && (
-          <div className="field-error" role="alert">
+          <div className="field-error" role="alert" id="token-error" data-error-for="token">
             {error}
           </div>
         )}
         <div className="actions">
-          <button className="btn primary" type="submit" disabled={!token.trim() || busy}>
+          <button className="btn primary" type="submit" disabled={busy}>
             Sign in
           </button>
           {onCancel && (

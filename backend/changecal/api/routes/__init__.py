@@ -20,6 +20,8 @@ ERRORS: dict[int | str, dict] = {
           "from another site's page"},
     404: {"model": ErrorBody, "description": "Unknown id"},
     409: {"model": ErrorBody, "description": "The step does not fit the current state"},
+    410: {"model": ErrorBody, "description": "The mapping was deleted (`deleted_at` says when); "
+          "its history stays readable"},
     413: {"model": ErrorBody, "description": "The body is larger than the service accepts"},
     422: {"model": ErrorBody, "description": "Invalid input; `errors` names each field"},
     503: {"model": ErrorBody, "description": "Database unavailable; retry (see Retry-After)"},
@@ -57,7 +59,8 @@ def operation_errors(route: APIRoute, operation: dict) -> set[int]:
     """The error statuses of ``ERRORS`` that an operation can answer, from what it takes:
 
     - 401, 403: it needs a token (its schema has ``security``);
-    - 404: its path names something by id (a path parameter);
+    - 404: its path names something by id (a path parameter); 410: that is a mapping (it may
+      have been deleted);
     - 409: it writes (any method but GET and HEAD): a state that does not fit, a change made at
       the same moment;
     - 413: it takes a body; 422: it takes any input (parameters, headers, a body);
@@ -72,6 +75,8 @@ def operation_errors(route: APIRoute, operation: dict) -> set[int]:
         codes |= {401, 403}
     if "{" in route.path:
         codes.add(404)
+    if "{mapping_id}" in route.path:
+        codes.add(410)
     if set(route.methods or ()) - {"GET", "HEAD"}:
         codes.add(409)
     if "requestBody" in operation:
