@@ -142,7 +142,7 @@ def write(tmp_path: Path, text: str, name: str = "cell.yaml") -> str:
 
 def test_apply_shows_the_difference_applies_with_yes_and_twice_changes_nothing(
         cli, http, tmp_path: Path) -> None:
-    ok(http.post("/mappings", json={**TABLE2_DISTANCE, "cell": "bench"}))
+    d = ok(http.post("/mappings", json={**TABLE2_DISTANCE, "cell": "bench"}))
     code, text, _ = cli("export", "--cell", "bench")
     assert code == 0
     assert "cells:\n- bench\n" in text and "noise_band: 5.0\n" in text
@@ -154,7 +154,7 @@ def test_apply_shows_the_difference_applies_with_yes_and_twice_changes_nothing(
 
     code, out, err = cli("apply", path, "--dry-run")
     assert code == 2, err
-    assert "~ change 'Distance' (id 1) in cell 'bench'\n    noise_band: 5.0 → 6.5\n" in out
+    assert f"~ change 'Distance' (id {d['id']}) in cell 'bench'\n    noise_band: 5.0 → 6.5\n" in out
     assert "+ create 'Rotation' in cell 'bench'" in out and "    tolerance: 2.5" in out
     assert out.rstrip().endswith("1 to create, 1 to change")
     assert "not applied (--dry-run)" in err
@@ -226,7 +226,7 @@ mappings:
 
 def test_prune_deletes_the_files_cells_mappings_it_does_not_name(cli, http, tmp_path) -> None:
     ok(http.post("/mappings", json={**TABLE2_DISTANCE, "cell": "bench"}))
-    ok(http.post("/mappings", json={**TABLE2_ROTATION, "cell": "bench"}))
+    r = ok(http.post("/mappings", json={**TABLE2_ROTATION, "cell": "bench"}))
     other = ok(http.post("/mappings", json={**TABLE2_DISTANCE, "name": "Elsewhere",
                                             "cell": "cell-3"}))
     _, text, _ = cli("export", "--cell", "bench")
@@ -238,7 +238,7 @@ def test_prune_deletes_the_files_cells_mappings_it_does_not_name(cli, http, tmp_
     assert code == 0 and "nothing to change (1 mapping unchanged)" in out
     code, out, _ = cli("apply", path, "--dry-run", "--prune")
     assert code == 2
-    assert "- delete 'Rotation' (id 2) in cell 'bench'" in out and "Elsewhere" not in out
+    assert f"- delete 'Rotation' (id {r['id']}) in cell 'bench'" in out and "Elsewhere" not in out
     code, out, _ = cli("apply", path, "--yes", "--prune")
     assert code == 0 and out.rstrip().endswith("applied: 1 deleted, 1 unchanged")
     live = {m["name"] for m in http.get("/mappings").json()}

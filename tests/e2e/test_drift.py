@@ -253,11 +253,11 @@ def test_the_drift_policy_in_the_form(cell, signed_in) -> None:
     policy.select_option("window")
     assert "newest" in help_.inner_text()
     assert page.locator('[data-field="drift_half_life"]').count() == 0
-    field(page, "drift_window").fill("1")  # the service refuses it; its message shows by the field
+    field(page, "drift_window").fill("1")  # refused as typed, in the form's words, by the field
     page.get_by_role("button", name="Create mapping").click()
     error = page.locator('[data-error-for="drift_window"]')
     error.wait_for()
-    assert "greater than or equal to 2" in error.inner_text()
+    assert "The newest points used must be at least 2" in error.inner_text()
     error.scroll_into_view_if_needed()
     ui.shot("01-refused-window", full_page=False)
     field(page, "drift_window").fill("40")

@@ -45,6 +45,10 @@ SensorResetBody = optional_body(SensorResetIn)
 MappingUpdateBody = optional_body(MappingUpdate)
 
 
+#: Path parameters whose object belongs to a mapping that may have been deleted (a 410).
+GONE_PARAMS = ("mapping_id", "tuple_id", "episode_id")
+
+
 def _uses(route: APIRoute, calls: tuple[Any, ...]) -> bool:
     todo = [route.dependant]
     while todo:
@@ -59,8 +63,8 @@ def operation_errors(route: APIRoute, operation: dict) -> set[int]:
     """The error statuses of ``ERRORS`` that an operation can answer, from what it takes:
 
     - 401, 403: it needs a token (its schema has ``security``);
-    - 404: its path names something by id (a path parameter); 410: that is a mapping (it may
-      have been deleted);
+    - 404: its path names something by id (a path parameter); 410: that is a mapping, or a
+      tuple or drift episode of one, or a reference reading names one (it may be deleted);
     - 409: it writes (any method but GET and HEAD): a state that does not fit, a change made at
       the same moment;
     - 413: it takes a body; 422: it takes any input (parameters, headers, a body);
@@ -75,7 +79,8 @@ def operation_errors(route: APIRoute, operation: dict) -> set[int]:
         codes |= {401, 403}
     if "{" in route.path:
         codes.add(404)
-    if "{mapping_id}" in route.path:
+    if any(f"{{{name}}}" in route.path for name in GONE_PARAMS) or \
+            route.path.endswith("/reference-readings"):
         codes.add(410)
     if set(route.methods or ()) - {"GET", "HEAD"}:
         codes.add(409)
