@@ -3410,6 +3410,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -3764,6 +3773,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -3850,6 +3868,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6798,6 +6825,15 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
             };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
             /** @description The body is larger than the service accepts */
             413: {
                 headers: {
@@ -6884,6 +6920,15 @@ export interface operations {
             };
             /** @description The step does not fit the current state */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
                 headers: {
                     [name: string]: unknown;
                 };
