@@ -1,8 +1,9 @@
+import { useEffect, useRef, useState } from "react";
 import { allMappings, api, messageOf, type ChangeFunction, type Mapping, type Stats } from "../api/client";
 import { Loading, Notice, WriteButton } from "../components/ui";
 import { VerdictChip } from "../components/Verdict";
 import { caseShort, coordinateLabel, median, num, pct, qty, when } from "../format";
-import { go, useLiveRefresh, useResource } from "../hooks";
+import { go, useEvents, useLiveRefresh, useResource } from "../hooks";
 
 interface Row {
   m: Mapping;
@@ -10,25 +11,62 @@ interface Row {
   stats: Stats | null;
 }
 
+async function loadRow(m: Mapping, signal?: AbortSignal): Promise<Row> {
+  const [fn, stats] = await Promise.all([
+    api("get_change_function", { path: { mapping_id: m.id }, query: { points: 240 }, signal }).catch(() => null),
+    api("get_stats", { path: { mapping_id: m.id }, signal }).catch(() => null),
+  ]);
+  return { m, fn, stats };
+}
+
 async function load(signal: AbortSignal): Promise<Row[]> {
   const mappings = await allMappings({ signal });
-  return Promise.all(
-    mappings.map(async (m) => {
-      const [fn, stats] = await Promise.all([
-        api("get_change_function", { path: { mapping_id: m.id }, query: { points: 240 }, signal }).catch(() => null),
-        api("get_stats", { path: { mapping_id: m.id }, signal }).catch(() => null),
-      ]);
-      return { m, fn, stats };
-    }),
-  );
+  return Promise.all(mappings.map((m) => loadRow(m, signal)));
 }
+
+/** Events that change which mappings the list holds (the whole list is read again); any other
+ *  event of a mapping reads that mapping's row again, and only it. */
+const LIST_EVENTS = new Set(["mapping.created", "mapping.deleted"]);
 
 export function MappingsList() {
   const rows = useResource(load, []);
-  useLiveRefresh(rows.reload, () => true, 250);
+  const [fresh, setFresh] = useState<Map<number, Row>>(new Map());
+  const pending = useRef<Set<number>>(new Set());
+  const timer = useRef<number | undefined>(undefined);
+  useLiveRefresh(() => {
+    setFresh(new Map());
+    rows.reload();
+  }, (ev) => LIST_EVENTS.has(ev.kind) || ev.mapping_id == null, 250);
+  useEvents(
+    (ev) => {
+      pending.current.add(ev.mapping_id as number);
+      window.clearTimeout(timer.current);
+      timer.current = window.setTimeout(async () => {
+        const ids = [...pending.current];
+        pending.current.clear();
+        const got = await Promise.all(
+          ids.map(async (id) => {
+            try {
+              return await loadRow(await api("get_mapping", { path: { mapping_id: id } }));
+            } catch {
+              return null; // gone meanwhile: the list event reloads the whole list
+            }
+          }),
+        );
+        setFresh((old) => {
+          const next = new Map(old);
+          for (const row of got) if (row) next.set(row.m.id, row);
+          return next;
+        });
+      }, 250);
+    },
+    (ev) => !LIST_EVENTS.has(ev.kind) && ev.mapping_id != null,
+  );
+  useEffect(() => () => window.clearTimeout(timer.current), []);
 
   if (rows.error && !rows.data) return <Notice kind="error">{messageOf(rows.error)}</Notice>;
   if (!rows.data) return <Loading what="Loading the mappings" />;
+  const shown = rows.data.map((row) => fresh.get(row.m.id) ?? row);
   return (
     <div className="mappings-page" data-testid="mappings-page">
       <header className="page-head">
@@ -45,7 +83,7 @@ export function MappingsList() {
           </WriteButton>
         </div>
       </header>
-      {rows.data.length === 0 ? (
+      {shown.length === 0 ? (
         <Notice title="No mapping yet">
           Create one for each correction your robot should learn, e.g. where a part stopped on the belt (a translation, in mm) or how far it is
           turned (a rotation, in degrees). The paper's two mappings are offered as examples in the form.
@@ -70,7 +108,7 @@ export function MappingsList() {
               </tr>
             </thead>
             <tbody>
-              {rows.data.map(({ m, fn, stats }) => {
+              {shown.map(({ m, fn, stats }) => {
                 const err = fn ? median(fn.expected_error.x) : null;
                 const last = stats?.outcomes.slice(-20) ?? [];
                 return (
