@@ -71,6 +71,9 @@ function shadeRangeOutside(u: uPlot, lo: number, hi: number, scale: "x" | "y") {
   ctx.restore();
 }
 
+/** The noise band's shade (amber), apart from the expected error's blue where they overlap. */
+export const NOISE_FILL = "rgba(217,119,6,0.14)";
+
 function shadeNoise(u: uPlot, nb: number, scale: "x" | "y") {
   const ctx = u.ctx;
   const { left, top, width, height } = u.bbox;
@@ -78,7 +81,7 @@ function shadeNoise(u: uPlot, nb: number, scale: "x" | "y") {
   ctx.beginPath();
   ctx.rect(left, top, width, height);
   ctx.clip();
-  ctx.fillStyle = "rgba(31,111,235,0.10)";
+  ctx.fillStyle = NOISE_FILL; // amber: apart from the blue of the expected error
   if (scale === "y") {
     const a = u.valToPos(nb, "y", true);
     const b = u.valToPos(-nb, "y", true);
