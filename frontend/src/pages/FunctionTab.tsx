@@ -186,7 +186,14 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
         <Stat
           label="Allowed correction"
           value={`${qty(f.range_lo, unit)} … ${qty(f.range_hi, unit)}`}
-          sub={f.increasing ? "signal rises as the part moves +" : "signal falls as the part moves +"}
+          sub={
+            f.initial
+              ? `direction not learned yet (the first guess assumes the signal ${f.increasing ? "rises" : "falls"})`
+              : f.increasing
+                ? "signal rises as the part moves +"
+                : "signal falls as the part moves +"
+          }
+          testid="allowed-correction"
         />
       </div>
 
