@@ -36,6 +36,13 @@ def get_mapping(
     return row
 
 
+def active_tuple_points(session: Session, *, mapping_id: int) -> list[tuple[float, float]]:
+    """(x, s) of every active tuple of a mapping."""
+    return [(x, s) for x, s in session.execute(
+        select(m.CalibrationTuple.x, m.CalibrationTuple.s).where(
+            m.CalibrationTuple.mapping_id == mapping_id, m.CalibrationTuple.active.is_(True)))]
+
+
 def running_loops(session: Session, *, mapping_id: int) -> Sequence[m.CorrectiveLoop]:
     return session.scalars(select(m.CorrectiveLoop).where(
         m.CorrectiveLoop.mapping_id == mapping_id, m.CorrectiveLoop.status == "running")

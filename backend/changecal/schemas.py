@@ -868,6 +868,9 @@ class TuplePreview(BaseModel):
     s: float
     x_uncertainty: float = 0.0
     note: str
+    already_stored: bool = Field(
+        default=False, description="An active tuple of the mapping has this x and s already "
+                                   "(to 1e-9): importing it again would count it twice.")
 
 
 class TupleImportResult(BaseModel):

@@ -1845,7 +1845,10 @@ class CalibrationService:
                 raise Invalid(f"{len(errors)} of {len(body.tuples)} tuples are invalid; nothing "
                               "was imported", errors=errors)
             if body.dry_run:
-                preview = [sc.TuplePreview(x=x, s=s, x_uncertainty=u, note=note)
+                stored = {(round(x, 9), round(s, 9))
+                          for x, s in repo.active_tuple_points(session, mapping_id=mapping.id)}
+                preview = [sc.TuplePreview(x=x, s=s, x_uncertainty=u, note=note,
+                                           already_stored=(round(x, 9), round(s, 9)) in stored)
                            for x, s, u, note in values]
                 return sc.TupleImportResult(imported=0, dry_run=True, tuples=[], preview=preview)
             rows = [self._add_tuple(session, mapping=mapping, x=x, s=s, source="seed", at=now,

@@ -20,3 +20,11 @@ def test_a_rejection_without_a_reason_does_not_repeat_who_rejected(client, dista
     post(client, f"/attempts/{a['id']}/check", {"right": False, "guidance": "search"})
     a = post(client, f"/attempts/{a['id']}/reject")
     assert a["state"] == "rejected" and a["reason"] == "no reason given"
+
+
+def test_a_dry_run_marks_rows_stored_already(client, distance):
+    post(client, f"/mappings/{distance['id']}/tuples/import",
+         {"tuples": [{"x": 10.0, "s": -5.0}]})
+    r = post(client, f"/mappings/{distance['id']}/tuples/import",
+             {"tuples": [{"x": 10.0, "s": -5.0}, {"x": 20.0, "s": -9.0}], "dry_run": True})
+    assert [p["already_stored"] for p in r["preview"]] == [True, False]

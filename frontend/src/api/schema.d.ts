@@ -2688,6 +2688,12 @@ export interface components {
         };
         /** TuplePreview */
         TuplePreview: {
+            /**
+             * Already Stored
+             * @description An active tuple of the mapping has this x and s already (to 1e-9): importing it again would count it twice.
+             * @default false
+             */
+            already_stored: boolean;
             /** Note */
             note: string;
             /** S */

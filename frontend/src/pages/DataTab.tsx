@@ -199,7 +199,7 @@ function rowsFromCsv(text: string, m: Mapping): { rows: Row[]; columns: string[]
 export function DataTab({ mapping }: { mapping: Mapping }) {
   const [text, setText] = useState("");
   const [fileName, setFileName] = useState<string | null>(null);
-  const [preview, setPreview] = useState<{ rows: Row[]; columns: string[]; errors: Record<number, string[]>; values: { x: number; s: number }[] | null; problem: string | null } | null>(null);
+  const [preview, setPreview] = useState<{ rows: Row[]; columns: string[]; errors: Record<number, string[]>; values: { x: number; s: number; already_stored?: boolean }[] | null; problem: string | null } | null>(null);
   const [busy, setBusy] = useState(false);
   const [result, setResult] = useState<string | null>(null);
   const [failure, setFailure] = useState<string | null>(null);
@@ -222,7 +222,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
       if (r.local.length) errors[i] = [...r.local];
     });
     const sent = parsed.rows.map((r, i) => [r, i] as const).filter(([r]) => !r.local.length);
-    let values: { x: number; s: number }[] | null = null;
+    let values: { x: number; s: number; already_stored?: boolean }[] | null = null;
     let problem: string | null = null;
     if (sent.length) {
       setBusy(true);
@@ -363,11 +363,21 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
                 Nothing can be imported until every row is right: ChangeCal imports all rows or none.
               </Notice>
             )}
-            {preview.values && nErr === 0 && (
-              <Notice kind="ok" title={`All ${preview.rows.length} rows are fine`}>
-                This is what will be stored.
-              </Notice>
-            )}
+            {preview.values && nErr === 0 && (() => {
+              const stored = preview.values.filter((v) => v?.already_stored).length;
+              return stored === 0 ? (
+                <Notice kind="ok" title={`All ${preview.rows.length} rows are fine`}>
+                  This is what will be stored.
+                </Notice>
+              ) : (
+                <Notice kind="warn" title={`All ${preview.rows.length} rows are fine, and ${stored === preview.rows.length ? "all of them are" : `${stored} of them ${stored === 1 ? "is" : "are"}`} stored already`}>
+                  <span data-testid="import-already-stored">
+                    {stored === 1 ? "One row has" : `${stored} rows have`} the x and s of a learned point this mapping holds (marked “stored already”): importing
+                    again would count each twice. Remove those rows, or import anyway if they are new measurements that happen to agree.
+                  </span>
+                </Notice>
+              );
+            })()}
             {preview.rows.length > 0 && (
               <div className="table-scroll">
                 <table className="table compact">
@@ -402,7 +412,17 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
                               <td className="num">{v ? sig(v.s) : ""}</td>
                             </>
                           )}
-                          <td>{errs ? <span className="field-error">{errs.join("; ")}</span> : !preview.problem ? <span className="ok-text">✓ fine</span> : ""}</td>
+                          <td>
+                            {errs ? (
+                              <span className="field-error">{errs.join("; ")}</span>
+                            ) : preview.problem ? (
+                              ""
+                            ) : v?.already_stored ? (
+                              <span className="warn-text">✓ fine · stored already</span>
+                            ) : (
+                              <span className="ok-text">✓ fine</span>
+                            )}
+                          </td>
                         </tr>
                       );
                     })}
