@@ -224,6 +224,7 @@ export function ReferenceHistory({ mapping }: { mapping: Mapping }) {
   );
   if (!refs.data?.length) return <p className="muted">No reference recorded yet.</p>;
   return (
+    <div className="table-scroll">
     <table className="table">
       <thead>
         <tr>
@@ -254,5 +255,6 @@ export function ReferenceHistory({ mapping }: { mapping: Mapping }) {
         ))}
       </tbody>
     </table>
+    </div>
   );
 }

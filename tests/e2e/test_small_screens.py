@@ -1,0 +1,76 @@
+"""Every page at 1440, 768 and 390 px (issue 13, point 5): nothing sticks out sideways (the page
+does not scroll horizontally; wide tables scroll inside their own box, which says so)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.e2e.cell import P_REF, corrective_loop, distance_signal, table2
+from tests.e2e.conftest import Browser
+
+WIDTHS = (1440, 768, 390)
+
+
+@pytest.fixture
+def cell(post):
+    d, r = table2(post, check_by="person")
+    for x in (-150.0, -40.0, 70.0):
+        a = post(f"/mappings/{d['id']}/attempts", {"readings": {"sensor1": distance_signal(x)}})
+        post(f"/attempts/{a['id']}/check", {"right": False, "guidance": "manual"})
+        post(f"/attempts/{a['id']}/confirm")
+        post(f"/attempts/{a['id']}/position", {"position": P_REF + x})
+    corrective_loop(post, r["id"], -8.0)
+    a = post(f"/mappings/{d['id']}/attempts", {"readings": {"sensor1": distance_signal(20.0)}})
+    post(f"/attempts/{a['id']}/check", {"right": False, "guidance": "manual"})
+    return d, r
+
+
+OVERFLOW = """() => {
+  const w = document.documentElement.clientWidth;
+  if (document.documentElement.scrollWidth > w + 1) {
+    // the widest element that is not inside a box that scrolls by itself
+    const out = [];
+    for (const el of document.querySelectorAll('body *')) {
+      const r = el.getBoundingClientRect();
+      if (r.right <= w + 1 || r.width === 0) continue;
+      let p = el.parentElement, inside = false;
+      while (p) {
+        const s = getComputedStyle(p);
+        if (['auto', 'scroll', 'hidden'].includes(s.overflowX)) { inside = true; break; }
+        p = p.parentElement;
+      }
+      if (!inside) out.push(`${el.tagName.toLowerCase()}.${el.className}`.slice(0, 80) + ` ${Math.round(r.right)}px`);
+    }
+    return out.slice(0, 5).join(' | ') || `page ${document.documentElement.scrollWidth}px`;
+  }
+  return '';
+}"""
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+def test_no_page_sticks_out_sideways(browser, app_server, cell, request, width) -> None:
+    d, r = cell
+    routes = [("mappings", "mappings-page"), ("mappings/new", "mapping-editor"),
+              ("guidance", "guidance-page")]
+    for m in (d, r):
+        routes += [(f"mappings/{m['id']}/{tab}", ready) for tab, ready in
+                   (("function", "function-tab"), ("history", "history-tab"), ("data", "data-tab"),
+                    ("reference", "reference-step"), ("settings", "mapping-editor"))]
+    ui = Browser(browser, app_server.url, request.node.name,
+                 viewport={"width": width, "height": 900})
+    page = ui.page
+    problems = {}
+    try:
+        for route, ready in routes:
+            ui.open(route)
+            page.get_by_test_id(ready).first.wait_for()
+            page.wait_for_timeout(300)
+            wide = page.evaluate(OVERFLOW)
+            if wide:
+                problems[route] = wide
+            if width == 390:
+                ui.shot(route.replace("/", "-"))
+    finally:
+        ui.close()
+    assert not problems, problems
+    assert not ui.errors, ui.errors
