@@ -39,7 +39,8 @@ OVERFLOW = """() => {
         if (['auto', 'scroll', 'hidden'].includes(s.overflowX)) { inside = true; break; }
         p = p.parentElement;
       }
-      if (!inside) out.push(`${el.tagName.toLowerCase()}.${el.className}`.slice(0, 80) + ` ${Math.round(r.right)}px`);
+      const name = `${el.tagName.toLowerCase()}.${el.className}`.slice(0, 80);
+      if (!inside) out.push(`${name} ${Math.round(r.right)}px`);
     }
     return out.slice(0, 5).join(' | ') || `page ${document.documentElement.scrollWidth}px`;
   }
