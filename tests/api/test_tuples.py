@@ -43,7 +43,8 @@ def test_dry_run_writes_nothing(client, distance):
     out = post(client, f"/mappings/{distance['id']}/tuples/import",
                {"tuples": [{"x": 10.0, "s": 4.0}], "dry_run": True})
     assert out["dry_run"] and out["imported"] == 0 and out["tuples"] == []
-    assert out["preview"] == [{"x": 10.0, "s": 4.0, "x_uncertainty": 0.0, "note": ""}]
+    assert out["preview"] == [{"x": 10.0, "s": 4.0, "x_uncertainty": 0.0, "note": "",
+                              "already_stored": False}]
     assert client.get(f"{API}/mappings/{distance['id']}/tuples").json() == []
 
 
