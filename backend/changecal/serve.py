@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 from typing import Any
 
+import h11
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from changecal.config import Settings
@@ -43,13 +44,12 @@ class HeadDeadlineProtocol(_Base):  # type: ignore[misc,valid-type]
         self._disarm_head_deadline()
         super().on_headers_complete()
 
-    def handle_events(self) -> None:  # h11: the head is in once h11 leaves IDLE
-        import h11
-
-        super().handle_events()
-        if self.conn.their_state is not h11.IDLE and self._heads == self._responses:
-            self._heads += 1
-            self._disarm_head_deadline()
+    if _Base is H11Protocol:  # pragma: no cover - httptools is installed here
+        def handle_events(self) -> None:  # h11 has no callback: the head is in once it leaves IDLE
+            super().handle_events()
+            if self.conn.their_state is not h11.IDLE and self._heads == self._responses:
+                self._heads += 1
+                self._disarm_head_deadline()
 
     def on_response_complete(self) -> None:
         self._responses += 1
@@ -70,10 +70,6 @@ class HeadDeadlineProtocol(_Base):  # type: ignore[misc,valid-type]
         self._head_timer = None
         if self._heads == self._responses and not self.transport.is_closing():
             self.transport.close()
-
-
-if _Base is not H11Protocol:
-    del HeadDeadlineProtocol.handle_events   # httptools has on_headers_complete
 
 
 def uvicorn_options(settings: Settings) -> dict[str, Any]:

@@ -243,6 +243,23 @@ def _unavailable_on_db_error() -> Iterator[None]:
                           "in a moment") from None
 
 
+@contextmanager
+def _write_errors() -> Iterator[None]:
+    """A write's database failures as the API's errors: unreachable or locked (503), too many
+    writers queued (503), a change made at the same moment (409)."""
+    try:
+        with _unavailable_on_db_error():
+            yield
+    except WriterQueueTimeout:
+        raise Unavailable("the database is busy: too many writers are queued; retry in a "
+                          "moment") from None
+    except StaleDataError:
+        raise Conflict("another client changed this at the same moment; read it and "
+                       "retry") from None
+    except IntegrityError:
+        raise Conflict("the change conflicts with one made at the same moment; retry") from None
+
+
 DRIFT_QUIET_TO_RESOLVE = 10   # learned tuples without an alarm that resolve an episode
 DRIFT_OLD_WEIGHT = 0.1        # weight of pre-drift tuples while a shape drift is open
 DRIFT_RETIRE_Z = 3.0          # pre-drift tuples further off than this (in σ) are retired
@@ -280,13 +297,9 @@ class CalibrationService:
         outer = _TRANSACTION.get()
         if outer is not None and outer[0] == id(self):
             return work(outer[1], outer[2])
-        try:
-            # also the reads of a stored answer: an unreachable database is a 503, not a 500
-            with _unavailable_on_db_error():
-                result = self._write_once(actor=actor, idem=idem, out=out, work=work)
-        except WriterQueueTimeout:
-            raise Unavailable("the database is busy: too many writers are queued; retry in a "
-                              "moment") from None
+        # also the reads of a stored answer: an unreachable database is a 503, not a 500
+        with _write_errors():
+            result = self._write_once(actor=actor, idem=idem, out=out, work=work)
         self.notifier.notify()
         return result
 
@@ -319,16 +332,13 @@ class CalibrationService:
                             response=result.model_dump(mode="json"),
                         )
                     )
-        except StaleDataError:
-            raise Conflict("another controller changed this at the same moment; read it and "
-                           "retry") from None
         except IntegrityError:
-            if idem is not None:
+            if idem is not None:   # the same key at the same moment: the first one's answer
                 with self.db.read() as session:
                     replay = self._replay(session, actor=actor, idem=idem, out=out)
                 if replay is not None:
                     return replay
-            raise Conflict("the change conflicts with one made at the same moment; retry") from None
+            raise
         return result
 
     @contextmanager
@@ -338,21 +348,12 @@ class CalibrationService:
         ``changecal.cellfile`` to apply a file of mappings whole or not at all."""
         if _TRANSACTION.get() is not None:
             raise RuntimeError("transaction() does not nest")
-        try:
-            with _unavailable_on_db_error(), self.db.write() as session:
-                token = _TRANSACTION.set((id(self), session, utcnow()))
-                try:
-                    yield session
-                finally:
-                    _TRANSACTION.reset(token)
-        except WriterQueueTimeout:
-            raise Unavailable("the database is busy: too many writers are queued; retry in a "
-                              "moment") from None
-        except StaleDataError:
-            raise Conflict("another client changed this at the same moment; read it and "
-                           "retry") from None
-        except IntegrityError:
-            raise Conflict("the change conflicts with one made at the same moment; retry") from None
+        with _write_errors(), self.db.write() as session:
+            token = _TRANSACTION.set((id(self), session, utcnow()))
+            try:
+                yield session
+            finally:
+                _TRANSACTION.reset(token)
         self.notifier.notify()
 
     def _purge_idempotency(self, session: Session, *, now: datetime) -> None:
@@ -1304,7 +1305,7 @@ class CalibrationService:
                     timed_out=True)
             return [row.id for row in rows]
 
-        with _unavailable_on_db_error(), self.db.write() as session:
+        with _write_errors(), self.db.write() as session:
             ids = work(session, utcnow())
         if ids:
             self.notifier.notify()

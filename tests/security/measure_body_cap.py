@@ -16,27 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import tempfile
 import threading
 import time
-from pathlib import Path
 
 import httpx
 
-from changecal.localserver import free_port, wait_healthy
-
-
-def rss_mib(pid: int) -> tuple[float, float]:
-    """(VmRSS, VmHWM) of ``pid`` in MiB: now, and the peak so far."""
-    fields = {}
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        name, _, value = line.partition(":")
-        if name in ("VmRSS", "VmHWM"):
-            fields[name] = int(value.split()[0]) / 1024
-    return fields["VmRSS"], fields["VmHWM"]
+from tests.security.measured import measured_service, rss_mib
 
 
 def body_of(mb: int) -> bytes:
@@ -54,90 +40,62 @@ def main() -> int:
     parser.add_argument("--bodies", type=int, default=4)
     args = parser.parse_args()
 
-    with tempfile.TemporaryDirectory() as tmp:
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        env = dict(os.environ, DATABASE_URL=f"sqlite:///{tmp}/measure.sqlite3",
-                   CHANGECAL_DATA_DIR=tmp, CHANGECAL_FRONTEND_DIR=f"{tmp}/no-frontend",
-                   CHANGECAL_AUTH=args.auth, CHANGECAL_HOST="127.0.0.1")
-        if args.max_body_bytes is not None:
-            env["CHANGECAL_MAX_BODY_BYTES"] = str(args.max_body_bytes)
-        cli = [sys.executable, "-m", "changecal.cli"]
-        subprocess.run([*cli, "migrate"], env=env, check=True, capture_output=True)
-        token = None
-        if args.auth == "required":
-            out = subprocess.run([*cli, "tokens", "create", "--name", "m", "--role", "admin"],
-                                 env=env, check=True, capture_output=True, text=True).stdout
-            token = next(w for w in out.split() if w.startswith("cc_"))
-        proc = subprocess.Popen([*cli, "serve", "--host", "127.0.0.1", "--port", str(port),
-                                 "--log-level", "warning"], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            wait_healthy(url, proc, 30)
-            auth = {"Authorization": f"Bearer {token}"} if token else {}
-            with httpx.Client(base_url=url + "/api/v1", headers=auth, timeout=30) as c:
-                m = c.post("/mappings", json={
-                    "name": "Distance", "coordinate": "translation_x", "signal": "sensor1",
-                    "noise_band": 5.0, "motion_alters_signal": False, "range_lo": -240,
-                    "range_hi": 240})
-                assert m.status_code == 201, m.text
-                for _ in range(20):
-                    c.get("/health")
-            time.sleep(1.0)
-            before, _ = rss_mib(proc.pid)
-            body = body_of(args.mb)
-            statuses: list[str] = []
-            latencies: list[float] = []
-            done = threading.Event()
+    env = {"CHANGECAL_AUTH": args.auth}
+    if args.max_body_bytes is not None:
+        env["CHANGECAL_MAX_BODY_BYTES"] = str(args.max_body_bytes)
+    with measured_service(env, admin_token=args.auth == "required") as svc:
+        url = svc.url
+        with httpx.Client(base_url=url + "/api/v1", headers=svc.headers, timeout=30) as c:
+            for _ in range(20):
+                c.get("/health")
+        time.sleep(1.0)
+        before, _ = rss_mib(svc.pid)
+        body = body_of(args.mb)
+        statuses: list[str] = []
+        latencies: list[float] = []
+        done = threading.Event()
 
-            def send() -> None:
-                try:
-                    with httpx.Client(timeout=300) as c:  # no token
-                        r = c.post(f"{url}/api/v1/mappings/1/tuples/import", content=body,
-                                   headers={"Content-Type": "application/json"})
-                        statuses.append(str(r.status_code))
-                except httpx.HTTPError as exc:
-                    statuses.append(type(exc).__name__)
-
-            def poll() -> None:
-                with httpx.Client(timeout=60) as c:
-                    while not done.is_set():
-                        t0 = time.monotonic()
-                        c.get(f"{url}/api/v1/health")
-                        latencies.append(time.monotonic() - t0)
-                        time.sleep(0.05)
-
-            poller = threading.Thread(target=poll, daemon=True)
-            poller.start()
-            time.sleep(0.3)
-            t0 = time.monotonic()
-            senders = [threading.Thread(target=send) for _ in range(args.bodies)]
-            for t in senders:
-                t.start()
-            for t in senders:
-                t.join(300)
-            elapsed = time.monotonic() - t0
-            time.sleep(1.0)
-            done.set()
-            poller.join(60)
-            after, peak = rss_mib(proc.pid)
-            latencies.sort()
-            print(json.dumps({
-                "code": sys.modules["changecal"].__file__,
-                "auth": args.auth, "max_body_bytes": args.max_body_bytes,
-                "bodies": f"{args.bodies} x {args.mb} MB", "statuses": sorted(statuses),
-                "seconds": round(elapsed, 2),
-                "rss_mib": {"before": round(before), "peak": round(peak), "after": round(after)},
-                "health_ms": {"p50": round(latencies[len(latencies) // 2] * 1000, 1),
-                              "max": round(latencies[-1] * 1000, 1), "n": len(latencies)},
-            }))
-        finally:
-            proc.terminate()
+        def send() -> None:
             try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(15)
+                with httpx.Client(timeout=300) as c:  # no token
+                    r = c.post(f"{url}/api/v1/mappings/{svc.mapping_id}/tuples/import", content=body,
+                               headers={"Content-Type": "application/json"})
+                    statuses.append(str(r.status_code))
+            except httpx.HTTPError as exc:
+                statuses.append(type(exc).__name__)
+
+        def poll() -> None:
+            with httpx.Client(timeout=60) as c:
+                while not done.is_set():
+                    t0 = time.monotonic()
+                    c.get(f"{url}/api/v1/health")
+                    latencies.append(time.monotonic() - t0)
+                    time.sleep(0.05)
+
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        senders = [threading.Thread(target=send) for _ in range(args.bodies)]
+        for t in senders:
+            t.start()
+        for t in senders:
+            t.join(300)
+        elapsed = time.monotonic() - t0
+        time.sleep(1.0)
+        done.set()
+        poller.join(60)
+        after, peak = rss_mib(svc.pid)
+        latencies.sort()
+        print(json.dumps({
+            "code": sys.modules["changecal"].__file__,
+            "auth": args.auth, "max_body_bytes": args.max_body_bytes,
+            "bodies": f"{args.bodies} x {args.mb} MB", "statuses": sorted(statuses),
+            "seconds": round(elapsed, 2),
+            "rss_mib": {"before": round(before), "peak": round(peak), "after": round(after)},
+            "health_ms": {"p50": round(latencies[len(latencies) // 2] * 1000, 1),
+                          "max": round(latencies[-1] * 1000, 1), "n": len(latencies)},
+        }))
     return 0
 
 

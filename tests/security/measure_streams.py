@@ -17,27 +17,18 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import httpx
 
-from changecal.localserver import free_port, wait_healthy
+from tests.security.measured import measured_service, rss_mib
 
 
 def cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def rss_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 async def hold_streams(url: str, n: int, opened: asyncio.Event, stop: asyncio.Event,
@@ -85,7 +76,7 @@ async def run(url: str, pid: int, mapping_id: int, args: argparse.Namespace) -> 
     await asyncio.sleep(args.idle)
     idle_cpu = cpu_seconds(pid) - cpu0
     lat = await asyncio.to_thread(estimates, url, mapping_id, args.estimates)
-    rss = rss_mib(pid)
+    rss, _ = rss_mib(pid)
     stop.set()
     await holder
     lat.sort()
@@ -102,33 +93,11 @@ def main() -> int:
     parser.add_argument("--idle", type=float, default=10.0)
     parser.add_argument("--estimates", type=int, default=200)
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        env = dict(os.environ, DATABASE_URL=f"sqlite:///{tmp}/measure.sqlite3",
-                   CHANGECAL_DATA_DIR=tmp, CHANGECAL_FRONTEND_DIR=f"{tmp}/no-frontend",
-                   CHANGECAL_AUTH="open", CHANGECAL_HOST="127.0.0.1",
-                   CHANGECAL_SSE_MAX_STREAMS=str(max(args.streams, 1)),
-                   CHANGECAL_SSE_MAX_STREAMS_PER_CREDENTIAL=str(max(args.streams, 1)),
-                   CHANGECAL_MAX_CONNECTIONS=str(args.streams + 100))
-        cli = [sys.executable, "-m", "changecal.cli"]
-        subprocess.run([*cli, "migrate"], env=env, check=True, capture_output=True)
-        proc = subprocess.Popen([*cli, "serve", "--host", "127.0.0.1", "--port", str(port),
-                                 "--log-level", "warning"], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            wait_healthy(url, proc, 30)
-            with httpx.Client(base_url=url + "/api/v1", timeout=30) as c:
-                m = c.post("/mappings", json={
-                    "name": "Distance", "coordinate": "translation_x", "signal": "sensor1",
-                    "noise_band": 5.0, "motion_alters_signal": False, "range_lo": -240.0,
-                    "range_hi": 240.0}).json()
-                c.post(f"/mappings/{m['id']}/reference",
-                       json={"position": 100.0, "readings": {"sensor1": 400.0}}).raise_for_status()
-            print(asyncio.run(run(url, proc.pid, m["id"], args)))
-        finally:
-            proc.terminate()
-            proc.wait(10)
+    env = {"CHANGECAL_AUTH": "open", "CHANGECAL_SSE_MAX_STREAMS": str(max(args.streams, 1)),
+           "CHANGECAL_SSE_MAX_STREAMS_PER_CREDENTIAL": str(max(args.streams, 1)),
+           "CHANGECAL_MAX_CONNECTIONS": str(args.streams + 100)}
+    with measured_service(env) as svc:
+        print(asyncio.run(run(svc.url, svc.pid, svc.mapping_id, args)))
     return 0
 
 

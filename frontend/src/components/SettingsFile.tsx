@@ -5,8 +5,7 @@
 // shown. The YAML is read and written by the service only: no YAML code in the browser.
 import { useState } from "react";
 import { api, ApiError, authHeaders, messageOf, url, type FieldError, type Mapping, type Schemas } from "../api/client";
-import { roleNeeded, useCan } from "../hooks";
-import { Notice, WriteButton } from "./ui";
+import { FileButton, Notice, WriteButton } from "./ui";
 
 type Result = Schemas["MappingFileResult"];
 type Step = Schemas["MappingFileStep"];
@@ -23,7 +22,6 @@ function show(v: unknown): string {
 const fieldOf = (path: string) => path.replace(/^mappings\[0\]\.?/, "") || path;
 
 export function SettingsFile({ mapping, onApplied }: { mapping: Mapping; onApplied?: () => void }) {
-  const can = useCan();
   const [busy, setBusy] = useState(false);
   const [file, setFile] = useState<{ name: string; text: string } | null>(null);
   const [shown, setShown] = useState<Result | null>(null);
@@ -102,22 +100,9 @@ export function SettingsFile({ mapping, onApplied }: { mapping: Mapping; onAppli
         <button type="button" className="btn" data-nav="" data-testid="settings-download" onClick={() => void download()}>
           Download settings
         </button>
-        <label className={`btn${can ? "" : " disabled"}`} title={can ? undefined : roleNeeded()}>
+        <FileButton accept=".yaml,.yml,application/yaml,text/yaml,text/plain" testid="settings-upload" onFile={check}>
           Upload settings…
-          <input
-            data-write=""
-            disabled={!can}
-            type="file"
-            accept=".yaml,.yml,application/yaml,text/yaml,text/plain"
-            hidden
-            data-testid="settings-upload"
-            onChange={async (e) => {
-              const f = e.target.files?.[0];
-              e.target.value = "";
-              if (f) await check(f.name, await f.text());
-            }}
-          />
-        </label>
+        </FileButton>
         {file && <span className="muted">File: {file.name}</span>}
       </div>
 

@@ -2,6 +2,36 @@ import { useId, useState, type ButtonHTMLAttributes, type ReactNode } from "reac
 import type { Role } from "../api/client";
 import { roleNeeded, useCan } from "../hooks";
 
+/** A button that picks a text file to change something with, like `WriteButton` disabled
+ *  (with the reason) when the role may not; `onFile` gets the file's name and text. */
+export function FileButton({ role = "operator", accept, testid, onFile, children }: {
+  role?: Role;
+  accept: string;
+  testid: string;
+  onFile: (name: string, text: string) => void | Promise<void>;
+  children: ReactNode;
+}) {
+  const can = useCan(role);
+  return (
+    <label className={`btn${can ? "" : " disabled"}`} title={can ? undefined : roleNeeded(role)}>
+      {children}
+      <input
+        data-write=""
+        disabled={!can}
+        type="file"
+        accept={accept}
+        hidden
+        data-testid={testid}
+        onChange={async (e) => {
+          const file = e.target.files?.[0];
+          e.target.value = ""; // the same file again is a change too
+          if (file) await onFile(file.name, await file.text());
+        }}
+      />
+    </label>
+  );
+}
+
 /** A button that changes something: disabled (with the reason) when the role may not. */
 export function WriteButton({
   role = "operator",

@@ -1,8 +1,8 @@
 import { useState } from "react";
 import { api, ApiError, messageOf, type Mapping, type TupleCreate } from "../api/client";
-import { Explain, Notice, WriteButton } from "../components/ui";
+import { Explain, FileButton, Notice, WriteButton } from "../components/ui";
 import { isPlainDecimal, parseNumber, qty, sig, unitSymbol } from "../format";
-import { roleNeeded, useCan } from "../hooks";
+import { useCan } from "../hooks";
 
 // ------------------------------------------------------------------ CSV
 
@@ -313,26 +313,17 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
           <pre>{`x,s,note\n-200,62.5,datasheet 10 cm\n-100,31.0,datasheet 20 cm\n100,-30.5,datasheet 40 cm\n200,-55.0,datasheet 60 cm`}</pre>
         </Explain>
         <div className="row wrap">
-          <label className={`btn${can ? "" : " disabled"}`} title={can ? undefined : roleNeeded()}>
+          <FileButton
+            accept=".csv,text/csv,text/plain"
+            testid="import-file"
+            onFile={(name, text) => {
+              setText(text);
+              setFileName(name);
+              void check(text);
+            }}
+          >
             Choose a CSV file…
-            <input
-              data-write=""
-              disabled={!can}
-              type="file"
-              accept=".csv,text/csv,text/plain"
-              hidden
-              data-testid="import-file"
-              onChange={async (e) => {
-                const file = e.target.files?.[0];
-                if (!file) return;
-                const t = await file.text();
-                setText(t);
-                setFileName(file.name);
-                void check(t);
-                e.target.value = "";
-              }}
-            />
-          </label>
+          </FileButton>
           <span className="muted">{fileName ? `File: ${fileName}` : "or paste the rows here:"}</span>
         </div>
         <textarea
