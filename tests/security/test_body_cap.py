@@ -9,6 +9,7 @@ from __future__ import annotations
 import http.client
 import json
 import random
+import select
 import socket
 from collections.abc import Iterator
 
@@ -150,7 +151,12 @@ def test_a_chunked_body_is_cut_off_once_it_passes_the_cap(open_server: LiveServe
         sock.sendall(_head("POST", f"{API}/mappings", {"Content-Type": "application/json",
                                                        "Transfer-Encoding": "chunked"}))
         for chunk in _chunks(4 * MIB + 512 * 1024):
-            sock.sendall(f"{len(chunk):x}\r\n".encode() + chunk + b"\r\n")
+            if select.select([sock], [], [], 0)[0]:
+                break  # the answer has come: stop sending, as a client reading its socket would
+            try:
+                sock.sendall(f"{len(chunk):x}\r\n".encode() + chunk + b"\r\n")
+            except (ConnectionResetError, BrokenPipeError):
+                break  # the server answered and closed while the rest was in flight
         status, body = _answer(sock)  # the body has no end yet (no 0-chunk sent)
     assert status == 413 and "max_body_bytes" in body["detail"]
 
