@@ -75,3 +75,30 @@ class OperatorClient:
         r = self.client.get(path, params=params)
         assert r.status_code == 200, r.text
         return r.json()
+
+
+def every_page_cell(post: Post) -> tuple[dict, dict]:
+    """The paper's two mappings with something on every page: three searched tuples, a
+    corrective loop, and an attempt waiting for a person (so the guidance queue has a step)."""
+    d, r = table2(post, check_by="person")
+    for x in (-150.0, -40.0, 70.0):
+        a = post(f"/mappings/{d['id']}/attempts", {"readings": {"sensor1": distance_signal(x)}})
+        post(f"/attempts/{a['id']}/check", {"right": False, "guidance": "manual"})
+        post(f"/attempts/{a['id']}/confirm")
+        post(f"/attempts/{a['id']}/position", {"position": P_REF + x})
+    corrective_loop(post, r["id"], -8.0)
+    a = post(f"/mappings/{d['id']}/attempts", {"readings": {"sensor1": distance_signal(20.0)}})
+    post(f"/attempts/{a['id']}/check", {"right": False, "guidance": "manual"})
+    return d, r
+
+
+def every_page(*mappings: dict) -> list[tuple[str, str]]:
+    """Every page of the app as (route, test id that says it has loaded): the list, the new
+    mapping form, the guidance queue, and each tab of each mapping."""
+    routes = [("mappings", "mappings-page"), ("mappings/new", "mapping-editor"),
+              ("guidance", "guidance-page")]
+    for m in mappings:
+        routes += [(f"mappings/{m['id']}/{tab}", ready) for tab, ready in
+                   (("function", "function-tab"), ("history", "history-tab"), ("data", "data-tab"),
+                    ("reference", "reference-step"), ("settings", "mapping-editor"))]
+    return routes

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.e2e.cell import P_REF, corrective_loop, distance_signal, table2
+from tests.e2e.cell import every_page, every_page_cell
 from tests.e2e.conftest import Browser
 
 WIDTHS = (1440, 768, 390)
@@ -13,16 +13,7 @@ WIDTHS = (1440, 768, 390)
 
 @pytest.fixture
 def cell(post):
-    d, r = table2(post, check_by="person")
-    for x in (-150.0, -40.0, 70.0):
-        a = post(f"/mappings/{d['id']}/attempts", {"readings": {"sensor1": distance_signal(x)}})
-        post(f"/attempts/{a['id']}/check", {"right": False, "guidance": "manual"})
-        post(f"/attempts/{a['id']}/confirm")
-        post(f"/attempts/{a['id']}/position", {"position": P_REF + x})
-    corrective_loop(post, r["id"], -8.0)
-    a = post(f"/mappings/{d['id']}/attempts", {"readings": {"sensor1": distance_signal(20.0)}})
-    post(f"/attempts/{a['id']}/check", {"right": False, "guidance": "manual"})
-    return d, r
+    return every_page_cell(post)
 
 
 OVERFLOW = """() => {
@@ -51,12 +42,7 @@ OVERFLOW = """() => {
 @pytest.mark.parametrize("width", WIDTHS)
 def test_no_page_sticks_out_sideways(browser, app_server, cell, request, width) -> None:
     d, r = cell
-    routes = [("mappings", "mappings-page"), ("mappings/new", "mapping-editor"),
-              ("guidance", "guidance-page")]
-    for m in (d, r):
-        routes += [(f"mappings/{m['id']}/{tab}", ready) for tab, ready in
-                   (("function", "function-tab"), ("history", "history-tab"), ("data", "data-tab"),
-                    ("reference", "reference-step"), ("settings", "mapping-editor"))]
+    routes = every_page(d, r)
     ui = Browser(browser, app_server.url, request.node.name,
                  viewport={"width": width, "height": 900})
     page = ui.page

@@ -1,4 +1,4 @@
-import { useEffect, useLayoutEffect, useRef } from "react";
+import { useEffect, useId, useLayoutEffect, useRef } from "react";
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 
@@ -7,6 +7,8 @@ export type ChartOptions = Omit<uPlot.Options, "width" | "height">;
 /**
  * A uPlot chart that fills its container's width. `build` makes the options (called again when
  * `rebuild` changes); `data` updates in place (uPlot redraws thousands of points in a frame).
+ * A canvas says nothing to a screen reader: `label` names the chart (role "img") and
+ * `description` says in words what it shows (the plots offer their numbers as a table too).
  */
 export function Chart({
   build,
@@ -15,6 +17,8 @@ export function Chart({
   rebuild,
   onChart,
   className,
+  label,
+  description,
 }: {
   build: () => ChartOptions;
   data: uPlot.AlignedData;
@@ -22,7 +26,10 @@ export function Chart({
   rebuild?: unknown;
   onChart?: (u: uPlot | null) => void;
   className?: string;
+  label: string;
+  description?: string;
 }) {
+  const descriptionId = useId();
   const box = useRef<HTMLDivElement>(null);
   const plot = useRef<uPlot | null>(null);
   const dataRef = useRef(data);
@@ -53,5 +60,14 @@ export function Chart({
     plot.current?.setData(data, true);
   }, [data]);
 
-  return <div ref={box} className={className ?? "chart"} />;
+  return (
+    <>
+      <div ref={box} className={className ?? "chart"} role="img" aria-label={label} aria-describedby={description ? descriptionId : undefined} />
+      {description && (
+        <p id={descriptionId} className="sr-only" data-testid="chart-description">
+          {description}
+        </p>
+      )}
+    </>
+  );
 }

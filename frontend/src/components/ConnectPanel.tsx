@@ -276,7 +276,7 @@ export function ConnectPanel({ mapping: m }: { mapping: Mapping }) {
       onToggle={(e) => setOpen((e.currentTarget as HTMLDetailsElement).open)}
     >
       <summary>
-        <h3>Connect your controller</h3>
+        <h2>Connect your controller</h2>
         <span className="connect-last" data-testid="last-reading" data-at={last?.at ?? ""} aria-live="polite">
           Last reading received:{" "}
           {latest.data === undefined ? (

@@ -264,9 +264,9 @@ export function DriftHistory({ mapping }: { mapping: Mapping }) {
   const stat = mapping.drift_statistic;
   return (
     <section className="card" data-testid="drift-history" data-episodes={list.length}>
-      <h3>
+      <h2>
         Drift history <span className="count">{list.length}</span>
-      </h3>
+      </h2>
       <p className="muted">
         ChangeCal watches every learned point: when several in a row land on the same side of the estimate, the sensor has probably drifted.
         Policy: <b>{policyInfo(mapping.drift_policy).label}</b> (change it under Settings). The drift monitor stands at{" "}
@@ -282,7 +282,7 @@ export function DriftHistory({ mapping }: { mapping: Mapping }) {
       ) : list.length === 0 ? (
         <p className="muted">No drift detected so far.</p>
       ) : (
-        <div className="table-scroll">
+        <div className="table-scroll" tabIndex={0} role="region" aria-label="Drift episodes">
           <table className="table drift-table">
             <thead>
               <tr>

@@ -54,7 +54,7 @@ export function FitQuality({ mapping, fn }: { mapping: Mapping; fn: ChangeFuncti
 
   return (
     <section className="card fit-quality" data-testid="fit-quality" data-kind={fn.kind} data-estimator={fn.estimator}>
-      <h3>How well the function is known</h3>
+      <h2>How well the function is known</h2>
       <p className="fit-line" data-testid="fit-summary">
         <b>{used.short[0].toUpperCase() + used.short.slice(1)}</b>
         {fn.cv_error != null ? (

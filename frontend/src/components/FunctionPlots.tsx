@@ -1,7 +1,7 @@
 import { useEffect, useMemo, useRef, useState } from "react";
 import type uPlot from "uplot";
 import type { ChangeFunction, Tuple } from "../api/client";
-import { qty, sig, sourceInfo, uncertaintyText, unitSymbol, when } from "../format";
+import { pct, qty, sig, sourceInfo, uncertaintyText, unitSymbol, when } from "../format";
 import { Chart, type ChartOptions } from "./Chart";
 
 export interface PlotTuple extends Tuple {
@@ -95,6 +95,44 @@ function shadeNoise(u: uPlot, nb: number, scale: "x" | "y") {
 }
 
 /** `before`'s curve at the x of `fn`'s curve (linear in between; null outside it). */
+/** `k` indices spread evenly over 0 … n−1 (all of them when n ≤ k). */
+export function spread(n: number, k: number): number[] {
+  if (n <= k) return Array.from({ length: n }, (_, i) => i);
+  return Array.from({ length: k }, (_, i) => Math.round((i * (n - 1)) / (k - 1)));
+}
+
+/** A plot's numbers as a table, folded away under the plot (for a screen reader, or to copy). */
+export function PlotTable({ caption, head, rows, testid }: { caption: string; head: string[]; rows: string[][]; testid: string }) {
+  return (
+    <details className="plot-table" data-testid={testid}>
+      <summary>The numbers as a table</summary>
+      <table className="table compact">
+        <caption className="sr-only">{caption}</caption>
+        <thead>
+          <tr>
+            {head.map((h) => (
+              <th key={h} scope="col" className="num">
+                {h}
+              </th>
+            ))}
+          </tr>
+        </thead>
+        <tbody>
+          {rows.map((r, i) => (
+            <tr key={i}>
+              {r.map((c, j) => (
+                <td key={j} className="num">
+                  {c}
+                </td>
+              ))}
+            </tr>
+          ))}
+        </tbody>
+      </table>
+    </details>
+  );
+}
+
 export function curveAt(before: ChangeFunction, xs: number[]): (number | null)[] {
   const bx = before.curve.x;
   const bs = before.curve.s;
@@ -347,9 +385,28 @@ export function ChangeFunctionPlot({
     },
   });
 
+  const inRange = spread(fn.curve.x.length, 200).filter((i) => fn.curve.x[i] >= fn.range_lo - 1e-9 && fn.curve.x[i] <= fn.range_hi + 1e-9);
+  const rows = spread(inRange.length, 11).map((k) => inRange[k]);
+  const shown = tuples.filter((t) => t.shownActive);
+  const first = rows[0];
+  const last = rows[rows.length - 1];
+  const description =
+    rows.length > 0
+      ? `From x = ${qty(fn.curve.x[first], unit)} to ${qty(fn.curve.x[last], unit)} the estimate's signal change goes from ${sig(fn.curve.s[first])} to ${sig(fn.curve.s[last])}${su}. ` +
+        `${shown.length} learned point${shown.length === 1 ? "" : "s"} in use${tuples.length > shown.length ? `, ${tuples.length - shown.length} discarded` : ""}; the noise band is ±${sig(fn.noise_band, false)}${su}.`
+      : "No estimate yet.";
+
   return (
     <div className="plot-wrap" ref={wrap} data-testid="function-plot">
-      <Chart build={build} data={data} height={height} rebuild={`${unit} ${signalUnit}`} onChart={(u) => (plotRef.current = u)} />
+      <Chart
+        build={build}
+        data={data}
+        height={height}
+        rebuild={`${unit} ${signalUnit}`}
+        onChart={(u) => (plotRef.current = u)}
+        label={`Change function: signal change${signalUnit ? ` (${signalUnit})` : ""} for each displacement x (${unitSymbol(unit)})`}
+        description={description}
+      />
       <div className="plot-readout">
         {cursor ? (
           <>
@@ -366,6 +423,12 @@ export function ChangeFunctionPlot({
         )}
       </div>
       {hover && <TupleTip t={hover.t} unit={unit} signalUnit={signalUnit} left={hover.left} top={hover.top} flip={hover.left > (wrap.current?.clientWidth ?? 0) / 2} />}
+      <PlotTable
+        caption="The change function at evenly spaced displacements"
+        head={[`Displacement x (${unitSymbol(unit)})`, `Signal change s${su}`]}
+        rows={rows.map((i) => [qty(fn.curve.x[i], unit), sig(fn.curve.s[i])])}
+        testid="function-table"
+      />
     </div>
   );
 }
@@ -469,9 +532,27 @@ export function InversePlot({ fn, height = 340, signalUnit = "" }: { fn: ChangeF
     },
   });
 
+  const su = signalUnit ? ` ${signalUnit}` : "";
+  const rows = spread(data[0].length, 11);
+  const errs = (data[3] as number[]).map((hi, i) => (hi - (data[2] as number[])[i]) / 2);
+  const worst = errs.length ? Math.max(...errs) : null;
+  const description =
+    rows.length > 0
+      ? `A signal change from ${sig(data[0][rows[0]] as number)} to ${sig(data[0][rows[rows.length - 1]] as number)}${su} is answered with a move from ` +
+        `${qty(data[1][rows[0]] as number, unit)} to ${qty(data[1][rows[rows.length - 1]] as number, unit)}; within ±${sig(fn.noise_band, false)}${su} the robot does not move. ` +
+        `The expected error is at most ±${qty(worst, unit, { sign: false })}.`
+      : "No estimate yet.";
+
   return (
     <div className="plot-wrap" data-testid="inverse-plot">
-      <Chart build={build} data={data} height={height} rebuild={`${unit} ${signalUnit}`} />
+      <Chart
+        build={build}
+        data={data}
+        height={height}
+        rebuild={`${unit} ${signalUnit}`}
+        label={`Correction: the move (${unitSymbol(unit)}) the robot is told for each signal change${signalUnit ? ` (${signalUnit})` : ""}`}
+        description={description}
+      />
       <div className="plot-readout">
         {cursor ? (
           <>
@@ -488,28 +569,54 @@ export function InversePlot({ fn, height = 340, signalUnit = "" }: { fn: ChangeF
           <>Point along the curve to read the correction for a signal.</>
         )}
       </div>
+      <PlotTable
+        caption="The correction at evenly spaced signal changes"
+        head={[`Signal change s${su}`, `Move (${unitSymbol(unit)})`, "± expected error"]}
+        rows={rows.map((i) => [
+          sig(data[0][i] as number),
+          Math.abs(data[0][i] as number) <= fn.noise_band ? "no move" : qty(data[1][i] as number, unit),
+          qty(errs[i], unit, { sign: false }),
+        ])}
+        testid="inverse-table"
+      />
     </div>
   );
 }
 
-/** Figures 8–9: success per execution (0/1), the running rate and the rate over the last 20. */
+/** Executions beyond which the success plot shows rates per block instead of one dot each. */
+export const DOTS_UP_TO = 200;
+
+/** Figures 8–9: success per execution (0/1), the running rate and the rate over the last 20.
+ * Up to DOTS_UP_TO executions each one is a dot at 100 % or 0 %; beyond, dots that close
+ * together merge into two bands, so each dot is the success rate of a block of executions. */
 export function SuccessPlot({
   outcomes,
   height = 260,
+  label = "Success per execution",
 }: {
   outcomes: { n: number; success: boolean; overall_rate: number; last20_rate: number }[];
   height?: number;
+  label?: string;
 }) {
-  const data = useMemo<uPlot.AlignedData>(
-    () => [
+  const block = outcomes.length > DOTS_UP_TO ? Math.ceil(outcomes.length / 100) : 1;
+  const data = useMemo<uPlot.AlignedData>(() => {
+    const blockRate = outcomes.map(() => null as number | null);
+    if (block > 1) {
+      for (let i = 0; i < outcomes.length; i += block) {
+        const part = outcomes.slice(i, i + block);
+        const mid = Math.min(i + Math.floor(part.length / 2), outcomes.length - 1);
+        blockRate[mid] = (100 * part.filter((o) => o.success).length) / part.length;
+      }
+    }
+    return [
       outcomes.map((o) => o.n),
-      outcomes.map((o) => (o.success ? 100 : null)),
-      outcomes.map((o) => (o.success ? null : 0)),
+      outcomes.map((o) => (block === 1 && o.success ? 100 : null)),
+      outcomes.map((o) => (block === 1 && !o.success ? 0 : null)),
       outcomes.map((o) => o.overall_rate * 100),
       outcomes.map((o) => o.last20_rate * 100),
-    ],
-    [outcomes],
-  );
+      blockRate,
+    ];
+  }, [outcomes, block]);
   const build = (): ChartOptions => ({
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
@@ -524,11 +631,41 @@ export function SuccessPlot({
       { label: "failure", stroke: "#d62728", width: 0, paths: () => null, points: { show: true, size: 6, fill: "#d62728", stroke: "#d62728" } },
       { label: "overall", stroke: "#555", width: 2, points: { show: false } },
       { label: "last 20", stroke: "#1f6feb", width: 2.5, points: { show: false } },
+      { label: "per block", stroke: "#2ca02c", width: 0, paths: () => null, points: { show: true, size: 5, fill: "#fff", stroke: "#2ca02c", width: 1.5 } },
     ],
   });
+  const last = outcomes[outcomes.length - 1];
+  const failures = outcomes.filter((o) => !o.success).map((o) => o.n);
+  const description = last
+    ? `${outcomes.length} execution${outcomes.length === 1 ? "" : "s"}: ${pct(last.overall_rate)} overall, ${pct(last.last20_rate)} over the last 20. ` +
+      (failures.length === 0
+        ? "None failed."
+        : `${failures.length} failed${failures.length <= 10 ? ` (executions ${failures.join(", ")})` : `, the last 10 at executions ${failures.slice(-10).join(", ")}`}.`)
+    : "No executions yet.";
+  const rows = block > 1 ? [] : outcomes.slice(-20);
   return (
-    <div className="plot-wrap" data-testid="success-plot">
-      <Chart build={build} data={data} height={height} />
+    <div className="plot-wrap" data-testid="success-plot" data-block={block}>
+      <Chart build={build} data={data} height={height} label={label} description={description} />
+      {block > 1 && (
+        <p className="muted small" data-testid="success-blocks">
+          Over {DOTS_UP_TO} executions: each dot is the share of successes in a block of {block} executions.
+        </p>
+      )}
+      {outcomes.length > 0 && (
+        <PlotTable
+          caption={block > 1 ? `Success per block of ${block} executions` : "The last 20 executions"}
+          head={block > 1 ? ["Executions", "Success"] : ["Execution", "Outcome", "Overall", "Last 20"]}
+          rows={
+            block > 1
+              ? Array.from({ length: Math.ceil(outcomes.length / block) }, (_, b) => {
+                  const part = outcomes.slice(b * block, (b + 1) * block);
+                  return [`${part[0].n}–${part[part.length - 1].n}`, pct(part.filter((o) => o.success).length / part.length)];
+                })
+              : rows.map((o) => [String(o.n), o.success ? "success" : "failed", pct(o.overall_rate), pct(o.last20_rate)])
+          }
+          testid="success-table"
+        />
+      )}
     </div>
   );
 }

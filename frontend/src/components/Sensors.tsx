@@ -135,12 +135,13 @@ function OffsetPlot({ sensor, updates }: { sensor: Sensor; updates: SensorUpdate
   const u = cursor != null ? updates[cursor] : undefined;
   return (
     <div className="plot-wrap sensor-plot" data-testid="sensor-plot">
-      <div
-        role="img"
-        aria-label={`Applied offset and estimate of ${sensor.channel} over its last ${updates.length} updates; the table below lists them.`}
-      >
-        <Chart build={build} data={data} height={190} rebuild={sensor.channel} />
-      </div>
+      <Chart
+        build={build}
+        data={data}
+        height={190}
+        rebuild={sensor.channel}
+        label={`Applied offset and estimate of ${sensor.channel} over its last ${updates.length} updates; the table below lists them.`}
+      />
       <div className="legend" aria-hidden="true">
         <span>
           <span className="line" style={{ background: APPLIED }} /> applied offset
@@ -179,7 +180,7 @@ function HistoryTable({ updates }: { updates: SensorUpdate[] }) {
   return (
     <details className="sensor-history" data-testid="sensor-history">
       <summary>All {updates.length} updates as a table</summary>
-      <div className="table-scroll scroll-box">
+      <div className="table-scroll scroll-box" tabIndex={0} role="region" aria-label="Offset updates">
         <table className="table compact sticky">
           <caption className="muted small">Newest first. Offsets in sensor units.</caption>
           <thead>
@@ -274,9 +275,9 @@ function SensorCard({ sensor: s, mapping, onChanged }: { sensor: Sensor; mapping
       data-needs-operator={s.needs_operator}
     >
       <div className="sensor-head">
-        <h4>
+        <h3>
           Sensor <code>{s.channel}</code>
-        </h4>
+        </h3>
         {s.needs_operator ? (
           <span className="badge wait" data-testid="sensor-waits">
             waits for an operator
@@ -468,7 +469,7 @@ export function Sensors({ mapping, onChanged, show = "tracked" }: { mapping: Map
     if (!list.data || mine.length > 0) return null;
     return (
       <section className="card sensors" data-testid="sensors-hint" data-cell={cell}>
-        <h3>Sensor offsets</h3>
+        <h2>Sensor offsets</h2>
         <p className="muted" data-testid="sensors-empty">
           <b>No reference readings yet for this cell's sensors.</b> A controller posts them to{" "}
           <code>POST /api/v1/cells/{cell}/reference-readings</code> while the part stands at a known pose (the reference); ChangeCal then tracks
@@ -480,9 +481,9 @@ export function Sensors({ mapping, onChanged, show = "tracked" }: { mapping: Map
   if (!list.error && (!list.data || mine.length === 0)) return null;
   return (
     <section className="card sensors" data-testid="sensors" data-cell={cell} data-sensors={mine.length}>
-      <h3>
+      <h2>
         Sensors of cell <code>{cell}</code> this mapping reads {list.data && <span className="count">{mine.length}</span>}
-      </h3>
+      </h2>
       {list.error ? (
         <Notice kind="error">{messageOf(list.error)}</Notice>
       ) : (

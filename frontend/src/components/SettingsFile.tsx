@@ -91,7 +91,7 @@ export function SettingsFile({ mapping, onApplied }: { mapping: Mapping; onAppli
   const step = shown?.steps[0];
   return (
     <section className="settings-file" data-testid="settings-file" style={{ borderTop: "1px solid var(--line)", marginTop: 20, paddingTop: 14 }}>
-      <h3>Settings as a file</h3>
+      <h2>Settings as a file</h2>
       <p className="muted">
         The settings of this mapping as YAML, the same file as <code>changecal export --mapping "{mapping.name}"</code>: keep it with the cell's set-up, edit
         it, and upload it here or apply it with <code>changecal apply</code>. Learned points and the reference are not in it.
@@ -135,7 +135,7 @@ export function SettingsFile({ mapping, onApplied }: { mapping: Mapping; onAppli
           <p>
             Uploading <b>{file?.name}</b> changes {step.changes.length} setting{step.changes.length === 1 ? "" : "s"} of this mapping:
           </p>
-          <div className="table-scroll">
+          <div className="table-scroll" tabIndex={0} role="region" aria-label="Settings that change">
             <table className="table compact">
               <thead>
                 <tr>

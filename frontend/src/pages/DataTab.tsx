@@ -278,7 +278,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
   return (
     <div className="data-tab" data-testid="data-tab">
       <section className="card">
-        <h3>Export</h3>
+        <h2>Export</h2>
         <p className="muted">
           Everything ChangeCal has learned for {mapping.name}, or everything that happened, as a spreadsheet (CSV) or as data (JSON). Displacements
           are in {unitSymbol(unit)}, signals in {mapping.signal_unit} relative to the reference (the columns <code>unit</code> and{" "}
@@ -302,7 +302,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
       </section>
 
       <section className="card">
-        <h3>Import seed points</h3>
+        <h2>Import seed points</h2>
         <p>
           Known points of the sensor's curve give ChangeCal a head start, e.g. read off the sensor's datasheet or measured once by hand. One row per
           point: the displacement <code>x</code> in {unitSymbol(unit)} from the reference and either the signal change <code>s</code> (in{" "}
@@ -370,7 +370,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
               );
             })()}
             {preview.rows.length > 0 && (
-              <div className="table-scroll">
+              <div className="table-scroll" tabIndex={0} role="region" aria-label="Rows of the import">
                 <table className="table compact">
                   <thead>
                     <tr>

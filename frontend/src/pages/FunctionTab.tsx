@@ -225,6 +225,8 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
           max={STEPS}
           step={1}
           list="tuple-times"
+          aria-label="Moment shown"
+          aria-valuetext={at === null ? "now" : `${when(new Date(at).toISOString())}, ${f.tuples_used} learned point${f.tuples_used === 1 ? "" : "s"} in use`}
           value={at === null ? STEPS : Math.round(((at - start) / (end - start)) * STEPS)}
           onChange={(e) => {
             const pos = Number(e.target.value);
@@ -251,7 +253,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
 
       <div className="plots">
         <section className="card">
-          <h3>What the sensor shows for a displacement</h3>
+          <h2>What the sensor shows for a displacement</h2>
           <ChangeFunctionPlot fn={f} tuples={plotTuples} highlight={highlight} before={beforeFn} signalUnit={mapping.signal_unit} />
           <div className="legend">
             <span>
@@ -314,7 +316,7 @@ export function FunctionTab({ mapping }: { mapping: Mapping }) {
           )}
         </section>
         <section className="card">
-          <h3>What the robot is told for a signal</h3>
+          <h2>What the robot is told for a signal</h2>
           <InversePlot fn={f} signalUnit={mapping.signal_unit} />
           <div className="legend">
             <span>
@@ -416,13 +418,13 @@ function TupleTable({
   const [limit, more] = useShowMore(50);
   return (
     <section className="card" data-testid={testid}>
-      <h3>
+      <h2>
         {title} <span className="count">{tuples.length}</span>
-      </h3>
+      </h2>
       {tuples.length === 0 ? (
         <p className="muted">{empty}</p>
       ) : (
-        <div className="table-scroll scroll-box">
+        <div className="table-scroll scroll-box" tabIndex={0} role="region" aria-label="Tuples">
           <table className="table sticky">
             <thead>
               <tr>
@@ -434,7 +436,7 @@ function TupleTable({
                 <th className="num">Signal change s ({signalUnit})</th>
                 <th>From</th>
                 <th>By</th>
-                <th />
+                <th><span className="sr-only">Use</span></th>
               </tr>
             </thead>
             <tbody>

@@ -138,7 +138,7 @@ export function GuidancePage() {
 
       {answered.length > 0 && (
         <section className="card" data-testid="answered">
-          <h3>Answered here</h3>
+          <h2>Answered here</h2>
           <ul className="answered-list">
             {answered.map((x, i) => {
               const m = byId.get(x.step.mapping_id);

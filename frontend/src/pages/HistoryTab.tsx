@@ -1,7 +1,7 @@
 import { useMemo } from "react";
 import { api, type ApiEvent, type Attempt, type Loop, type Mapping } from "../api/client";
 import { DRIFT_EVENT_KINDS, DriftHistory, EventItem } from "../components/Drift";
-import { SuccessPlot } from "../components/FunctionPlots";
+import { DOTS_UP_TO, SuccessPlot } from "../components/FunctionPlots";
 import { Loading, Notice, Stat, useShowMore } from "../components/ui";
 import { pct, qty, sig, when } from "../format";
 import { useLiveRefresh, useResource } from "../hooks";
@@ -115,10 +115,10 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
   return (
     <div className="history-tab" data-testid="history-tab">
       <section className="card">
-        <h3>{loops ? "Aligned with a single motion" : "Right first time, without a search"} <span className="muted small">(like the paper's Figure {loops ? 9 : 8})</span></h3>
+        <h2>{loops ? "Aligned with a single motion" : "Right first time, without a search"} <span className="muted small">(like the paper's Figure {loops ? 9 : 8})</span></h2>
         <p className="muted">
           Success means: {s.success_means}. Each dot is one {loops ? "corrective loop" : "attempt"}: green at 100 % for a success, red at 0 % for
-          a failure. The grey line is the rate over all so far, the blue line over the last 20 (the same until there are 20).
+          a failure{s.outcomes.length > DOTS_UP_TO ? ` (over ${DOTS_UP_TO} executions, the share of successes in a block)` : ""}. The grey line is the rate over all so far, the blue line over the last 20 (the same until there are 20).
         </p>
         <div className="stats-row">
           <Stat label="Executions" value={s.executions} sub={`${s.successes} successful`} testid="executions" />
@@ -127,7 +127,7 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
         </div>
         {s.outcomes.length ? (
           <>
-            <SuccessPlot outcomes={s.outcomes} />
+            <SuccessPlot outcomes={s.outcomes} label={loops ? "Corrective loops aligned with a single motion, per execution" : "Attempts right first time, per execution"} />
             <div className="legend">
               <span>
                 <span className="dot" style={{ background: "#2ca02c" }} /> success
@@ -151,9 +151,9 @@ export function HistoryTab({ mapping }: { mapping: Mapping }) {
       <DriftHistory mapping={mapping} />
 
       <section className="card">
-        <h3>
+        <h2>
           Timeline <span className="count">{timeline.length}</span>
-        </h3>
+        </h2>
         {timeline.length === 0 && (
           <Notice>
             Nothing has happened yet. When the robot controller {loops ? "starts a corrective loop" : "asks for an estimate"}, it shows up here with

@@ -94,7 +94,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
         {active === "reference" && (
           <div className="grid-ref">
             <section className="card">
-              <h3>{m.reference ? "Record the reference again" : "Record the reference"}</h3>
+              <h2>{m.reference ? "Record the reference again" : "Record the reference"}</h2>
               {m.reference && (
                 <p className="muted">
                   Do this again when the fixture, the belt stop or a sensor has moved: the current reference is p_ref ={" "}
@@ -108,7 +108,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
               <ReferenceStep mapping={m} onRecorded={() => mapping.reload()} />
             </section>
             <section className="card">
-              <h3>References recorded</h3>
+              <h2>References recorded</h2>
               <ReferenceHistory mapping={m} />
             </section>
             <Sensors mapping={m} show="hint" />

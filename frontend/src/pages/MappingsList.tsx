@@ -89,7 +89,7 @@ export function MappingsList() {
           turned (a rotation, in degrees). The paper's two mappings are offered as examples in the form.
         </Notice>
       ) : (
-        <div className="table-scroll">
+        <div className="table-scroll" tabIndex={0} role="region" aria-label="Mappings">
           <table className="table mappings" data-testid="mappings-table">
             <thead>
               <tr>

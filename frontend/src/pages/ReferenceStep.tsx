@@ -224,7 +224,7 @@ export function ReferenceHistory({ mapping }: { mapping: Mapping }) {
   );
   if (!refs.data?.length) return <p className="muted">No reference recorded yet.</p>;
   return (
-    <div className="table-scroll">
+    <div className="table-scroll" tabIndex={0} role="region" aria-label="References">
     <table className="table">
       <thead>
         <tr>
