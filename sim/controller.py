@@ -825,6 +825,13 @@ class CellRunner:
             self._pending_scenario = name
         self._wake.set()
 
+    @property
+    def pending_scenario(self) -> str | None:
+        """The scenario :meth:`set_scenario` asked for, until the cell applies it (between
+        executions)."""
+        with self._lock:
+            return self._pending_scenario
+
     def add_listener(self, fn: Callable[[Any], None]) -> None:
         self._listeners.append(fn)
         self.cell.add_listener(fn)

@@ -155,6 +155,12 @@ class RealRunner:
         self.inner.set_scenario(name)
         self._scenario = name
 
+    @property
+    def pending_scenario(self) -> str | None:
+        """A scenario chosen that the cell has not applied yet (it waits for the execution
+        under way, which may wait for a person)."""
+        return self.inner.pending_scenario
+
     def mapping_names(self) -> dict[str, str]:
         names = self.inner.mapping_names
         return {"distance": names.distance, "rotation": names.rotation}
@@ -790,12 +796,25 @@ def counters_markdown(c: Counters) -> str:
     ])
 
 
-def status_markdown(snap: CellSnapshot, running: bool, speed: float) -> str:
+def status_markdown(snap: CellSnapshot, running: bool, speed: float,
+                    pending_scenario: str | None = None) -> str:
+    """The Status folder: execution, phase and clock; what the cell waits for; a scenario
+    that was chosen and starts only after the execution under way."""
     state = "running" if running else "paused"
-    holding = " · holding the rod" if snap.gripper_holding else ""
+    if snap.phase == "guidance":
+        holding = " · **waits for a person** (Guidance page of the app)"
+    else:
+        holding = " · holding the rod" if snap.gripper_holding else ""
     head = (f"**Execution {snap.execution}** · phase **{snap.phase}**{holding}  \n"
             f"t = {snap.t:.1f} s simulated · {state} at ×{speed:g}")
-    return head + (f"\n\n{snap.message}" if snap.message else "")
+    text = head + (f"\n\n{snap.message}" if snap.message else "")
+    if pending_scenario:
+        after = ("after this execution, once a person has answered its guidance step"
+                 if snap.phase == "guidance" else
+                 "after this execution" if snap.phase != "idle" else "with the next execution")
+        text += (f"\n\n**Scenario {pending_scenario}** starts {after}; the counters then "
+                 "start again at 0 for its mappings.")
+    return text
 
 
 @dataclass
@@ -991,8 +1010,9 @@ class CellView:
                 snap = self.runner.snapshot()
                 with self.server.atomic():
                     update_scene(self.scene, snap)
-                    self.gui.status.content = status_markdown(snap, self.runner.running,
-                                                              self.runner.speed)
+                    self.gui.status.content = status_markdown(
+                        snap, self.runner.running, self.runner.speed,
+                        getattr(self.runner, "pending_scenario", None))
                     self.gui.counters.content = counters_markdown(snap.counters)
                     label = "Pause" if self.runner.running else "Start"
                     if self.gui.play.label != label:

@@ -180,17 +180,22 @@ function ViewLink() {
   const [, setChoice] = useState(0); // re-read the remembered address after Keep / Forget
   const info = useResource((signal) => api("get_info", { signal }), []);
   const view = viewAddress(info.data?.view_url);
-  const target = view.url;
+  // until the service has said where its view runs, there is nothing to link or probe
+  const target = info.loading && !info.data ? null : view.url;
   const choose = (url: string | null) => {
     rememberView(url);
     setChoice((n) => n + 1);
   };
   useEffect(() => {
+    if (!target) return;
     let stop = false;
+    // once per page load and every 30 s while the page is shown (not from a tab in the background)
     const probe = () =>
-      fetch(target, { mode: "no-cors", cache: "no-store" })
-        .then(() => !stop && setUp(true))
-        .catch(() => !stop && setUp(false));
+      document.visibilityState === "hidden"
+        ? undefined
+        : fetch(target, { mode: "no-cors", cache: "no-store" })
+            .then(() => !stop && setUp(true))
+            .catch(() => !stop && setUp(false));
     void probe();
     const t = window.setInterval(probe, 30000);
     return () => {
@@ -200,6 +205,7 @@ function ViewLink() {
   }, [target]);
   return (
     <>
+      {target && (
       <a
         href={target}
         target="_blank"
@@ -211,6 +217,7 @@ function ViewLink() {
       >
         3D view of the cell ↗{up === false && <span className="small"> (not running)</span>}
       </a>
+      )}
       {view.asked && view.asked !== view.remembered && (
         <button
           className="btn small link"

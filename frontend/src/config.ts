@@ -4,7 +4,8 @@
 //   1. `?view=http://host:8080` in the app's address, for that page load only,
 //   2. what the service says (`GET /api/v1/info` → `view_url`; `make run` sets it),
 //   3. an address remembered in this browser,
-//   4. http://<the host this page came from>:8080.
+// and none otherwise: a service without a simulated cell shows no 3D-view link and the page
+// probes nothing (it used to guess http://<this host>:8080 and probe it on every page load).
 // A `?view=` never changes this browser's setting by itself: a link someone sends must not
 // repoint the 3D-view link for good. Beside the link, "Keep" remembers the `?view=` address in
 // this browser; `?view=` with nothing after it leaves the remembered address out for that page
@@ -13,8 +14,8 @@
 const VIEW_KEY = "changecal.view";
 
 export interface ViewAddress {
-  /** Where the link points on this page load. */
-  url: string;
+  /** Where the link points on this page load; null: no 3D view is known (no link). */
+  url: string | null;
   /** The `?view=` of this page's address ("" asks to forget the remembered address); null: none. */
   asked: string | null;
   /** The address remembered in this browser, if any. */
@@ -79,10 +80,10 @@ export function viewAddress(serviceUrl?: string | null): ViewAddress {
     asked ||
     fromService(serviceUrl) ||
     (asked === "" ? null : saved) ||
-    `${window.location.protocol}//${window.location.hostname || "127.0.0.1"}:8080/`;
+    null;
   return { url, asked, remembered: saved, refused };
 }
 
-export function viewUrl(serviceUrl?: string | null): string {
+export function viewUrl(serviceUrl?: string | null): string | null {
   return viewAddress(serviceUrl).url;
 }

@@ -171,26 +171,47 @@ def test_a_form_of_the_services_own_page_keeps_its_origin(app_server, watched):
     page (403). Here the post reaches the route, which refuses the empty form as a body (422)."""
     page = watched.page
     page.goto(f"{app_server.url}/#/mappings")
-    page.get_by_test_id("view-link").wait_for()
+    page.get_by_test_id("mappings-page").wait_for()
     with page.expect_response(f"{app_server.url}/api/v1/mappings") as answer:
         page.evaluate(FORM_POST)
     assert answer.value.request.all_headers()["origin"] == app_server.url
     assert answer.value.status == 422, answer.value.text()
 
 
-def href(page) -> str:
-    return page.get_by_test_id("view-link").get_attribute("href")
+def href(page) -> str | None:
+    """Where the 3D-view link points once the page has loaded; None: no link."""
+    page.get_by_test_id("mappings-page").wait_for()
+    page.wait_for_timeout(300)  # the service's /info has answered
+    link = page.get_by_test_id("view-link")
+    return link.get_attribute("href") if link.count() else None
 
 
-def wait_href(page, url: str) -> None:
-    wait_js(page, "url => document.querySelector('[data-testid=view-link]')?.href === url", url)
+def wait_href(page, url: str | None) -> None:
+    if url is None:
+        assert href(page) is None
+    else:
+        wait_js(page, "url => document.querySelector('[data-testid=view-link]')?.href === url", url)
+
+
+def test_without_a_view_address_there_is_no_link_and_no_probe(app_server, watched):
+    """A service without a simulated cell (no ``view_url``, no ``?view=``, nothing remembered):
+    no 3D-view link, and no page load sends a request anywhere but to the service (each load
+    used to probe http://<host>:8080, refused 36 times in a newcomer's session)."""
+    page, base = watched.page, app_server.url
+    elsewhere: list[str] = []
+    page.on("request", lambda r: elsewhere.append(r.url) if not r.url.startswith(base) else None)
+    for route in ("mappings", "guidance", "new", "mappings"):
+        page.goto(f"{base}/#/{route}")
+        page.locator(".topbar").wait_for()
+        page.wait_for_timeout(300)
+    assert href(page) is None
+    assert elsewhere == []
 
 
 def test_a_view_link_repoints_the_3d_view_for_that_page_load_only(app_server, watched):
     page, base = watched.page, app_server.url
-    default = "http://127.0.0.1:8080/"
+    default = None  # the service has no view_url: no link until one is asked for
     page.goto(f"{base}/#/mappings")
-    page.get_by_test_id("view-link").wait_for()
     assert href(page) == default
 
     # A link someone sent: this page load's link goes there ...
@@ -199,8 +220,6 @@ def test_a_view_link_repoints_the_3d_view_for_that_page_load_only(app_server, wa
     wait_href(page, sent)
     # ... and this browser's setting is untouched: the next visit has the default again
     page.goto(f"{base}/#/mappings")
-    page.get_by_test_id("view-link").wait_for()
-    page.wait_for_timeout(300)
     assert href(page) == default
     assert page.evaluate("localStorage.getItem('changecal.view')") is None
     assert page.get_by_test_id("view-keep").count() == 0
@@ -225,8 +244,6 @@ def test_a_view_link_repoints_the_3d_view_for_that_page_load_only(app_server, wa
     page.goto(f"{base}/?view=#/mappings")
     page.get_by_test_id("view-forget").click()
     page.goto(f"{base}/#/mappings")
-    page.get_by_test_id("view-link").wait_for()
-    page.wait_for_timeout(300)
     assert href(page) == default
 
     # Not an http(s) address: ignored, and said so.

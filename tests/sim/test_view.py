@@ -312,3 +312,30 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
     for label in ("Grasps without search", "Aligned in one motion", "Run N executions",
                   "Distance: s = f(x)", "Rotation: s = f(x)"):
         assert label in text, f"{label!r} missing from the page"
+
+
+def test_a_scenario_chosen_during_a_guidance_step_says_what_it_waits_for(live_server) -> None:  # noqa: ANN001
+    """Issue 13, point 6: the change waits behind the execution under way, and the status says
+    so (and says that the robot waits for a person, not that it holds the rod)."""
+    from sim.controller import CellRunner, SimulatedPerson
+    from sim.view import status_markdown
+
+    inner = CellRunner(live_server.url, "manual", realtime=True, speed=60.0, seed=3)
+    runner = RealRunner(inner)
+    try:
+        runner.run(1)
+        assert wait_until(lambda: runner.snapshot().phase == "guidance", timeout=60)
+        runner.set_scenario("paper")
+        assert runner.pending_scenario == "paper"
+        snap = runner.snapshot()
+        text = status_markdown(snap, runner.running, runner.speed, runner.pending_scenario)
+        assert "waits for a person" in text and "holding the rod" not in text
+        assert "Scenario paper** starts after this execution, once a person has answered" in text
+        assert "start again at 0" in text
+        with SimulatedPerson(live_server.url, list(inner.mapping_ids().values())):
+            assert wait_until(lambda: runner.pending_scenario is None, timeout=60)
+        assert runner.scenario == "paper"
+        assert "Scenario" not in status_markdown(runner.snapshot(), runner.running, runner.speed,
+                                                 runner.pending_scenario)
+    finally:
+        runner.close()
