@@ -186,3 +186,28 @@ export const NOISE_SOURCES: Record<string, string> = {
   readings: "measured from requests with several readings",
   noise_band: "not measured yet: the noise band / 3",
 };
+
+/** A round number near `v` (two significant digits): example values that look typed by hand. */
+function roundish(v: number): number {
+  if (v === 0) return 0;
+  const p = Math.pow(10, Math.floor(Math.log10(Math.abs(v))) - 1);
+  return Math.round(v / p) * p;
+}
+
+/**
+ * An example seed file for this mapping: four points inside its range (never the demo's
+ * −200 … 200 mm on a 0–15 mm mapping), with signal changes of a made-up curve in its units,
+ * 0 at the reference and a few noise bands wide, falling or rising as the first guess assumes.
+ */
+export function exampleSeedFile(m: { range_lo: number; range_hi: number; noise_band: number; initial_slope?: number | null }): string {
+  const { range_lo: lo, range_hi: hi } = m;
+  const sign = (m.initial_slope ?? -1) >= 0 ? 1 : -1;
+  const scale = Math.max(m.noise_band, 1e-6) * 12;
+  const rows = [0.1, 0.35, 0.65, 0.9].map((q, i) => {
+    const x = roundish(lo + q * (hi - lo));
+    const u = x / Math.max(Math.abs(lo), Math.abs(hi)); // 0 at the reference, ±1 at the far end
+    const s = roundish(sign * scale * Math.tanh(1.3 * u));
+    return `${num(x)},${num(s)},${i % 2 ? "measured by hand" : "datasheet"}`;
+  });
+  return ["x,s,note", ...rows].join("\n");
+}

@@ -37,8 +37,12 @@ def make_pair(base: str, headers: dict[str, str] | None = None) -> tuple[dict, d
 
 
 def panel_steps(page) -> dict[str, str]:
-    """The curl blocks of the panel, by step, exactly as the page shows them."""
-    page.get_by_test_id("connect-panel").locator("button[data-lang=curl]").click()
+    """The curl blocks of the panel, by step, exactly as the page shows them (opening the
+    panel where it starts folded: on a phone's screen)."""
+    panel = page.get_by_test_id("connect-panel")
+    if panel.get_attribute("open") is None:
+        panel.locator("summary").click()
+    panel.locator("button[data-lang=curl]").click()
     page.get_by_test_id("curl-steps").wait_for()
     pairs = page.eval_on_selector_all("[data-testid=curl]",
                                       "els => els.map(e => [e.dataset.curlStep, e.textContent])")
@@ -209,6 +213,11 @@ def test_the_verdict_is_on_the_page_and_in_the_list(ui, app_server) -> None:
     assert verdict.get_attribute("data-ready") == "false"
     assert page.get_by_test_id("verdict-headline").inner_text().startswith(
         "Not ready yet: no executions yet")
+    # before the first execution the advice is folded away (the reference and the controller
+    # come first); it is one click away
+    details = page.get_by_test_id("verdict-details")
+    assert details.get_attribute("open") is None
+    details.locator("summary").click()
     assert "Run 20 more executions" in page.get_by_test_id("verdict-advice").inner_text()
     # 20 right first time on a well-seeded function: ready, live
     with httpx.Client(base_url=f"{app_server.url}/api/v1") as c:
@@ -246,6 +255,13 @@ def test_the_page_with_the_panel_and_the_verdict_fits_the_screen(browser, app_se
     try:
         open_mapping(ui, d)
         page.get_by_test_id("verdict").wait_for()
+        page.get_by_test_id("last-reading").get_by_text("none yet").wait_for()
+        # as the page opens (no reading yet: the panel is open on a wide screen, folded on a
+        # phone's), the panel and the verdict leave the tabs within reach: less than a screen
+        # and a half down (they used to push them two screens down)
+        page.wait_for_timeout(200)
+        tabs = page.get_by_role("tablist").last.bounding_box()
+        assert (page.get_by_test_id("connect-panel").get_attribute("open") is None) == (width < 700)
         panel_steps(page)
         for testid in ("verdict", "connect-panel"):
             box = page.get_by_test_id(testid).bounding_box()
@@ -253,6 +269,7 @@ def test_the_page_with_the_panel_and_the_verdict_fits_the_screen(browser, app_se
         overflow = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
         path = ui.shot(f"mapping-page-{width}")
         Path(f"/tmp/changecal-connect-verdict-{width}.png").write_bytes(path.read_bytes())
+        assert tabs is not None and tabs["y"] < 1.5 * 900, tabs
         assert overflow <= 0, f"{overflow} px wider than the {width} px screen"
     finally:
         ui.close()

@@ -258,7 +258,10 @@ export function ConnectPanel({ mapping: m }: { mapping: Mapping }) {
   const last = latest.data;
   const [open, setOpen] = useState<boolean | null>(null);
   const [lang, setLang] = useState<"curl" | "python">("curl");
-  const isOpen = open ?? (latest.data === null && !m.deleted_at);
+  // open by itself while no reading has come, except on a phone's screen (a controller is not
+  // set up from a phone; there the panel would push the tabs a screen down)
+  const wide = typeof window === "undefined" || window.matchMedia("(min-width: 700px)").matches;
+  const isOpen = open ?? (latest.data === null && !m.deleted_at && wide);
 
   const ref = m.reference?.readings ?? null;
   const atRef: Readings | null = ref ? Object.fromEntries(m.channels.map((c) => [c, ref[c] ?? 0])) : null;
@@ -333,16 +336,20 @@ export function ConnectPanel({ mapping: m }: { mapping: Mapping }) {
           ))}
         </div>
         {lang === "curl" ? (
-          <ol className="connect-steps" data-testid="curl-steps">
-            {steps.map((s) => (
-              <li key={s.key}>
-                <div className="small">{s.title}</div>
-                <Code text={s.lines.join("\n")} testid="curl" step={s.key} />
-              </li>
-            ))}
-          </ol>
+          <div className="connect-steps-box" tabIndex={0} role="region" aria-label={`The ${steps.length} calls, in order`}>
+            <ol className="connect-steps" data-testid="curl-steps">
+              {steps.map((s) => (
+                <li key={s.key}>
+                  <div className="small">{s.title}</div>
+                  <Code text={s.lines.join("\n")} testid="curl" step={s.key} />
+                </li>
+              ))}
+            </ol>
+          </div>
         ) : atRef ? (
-          <Code text={pythonSnippet(m, base, tokens, atRef, off)} testid="python" />
+          <div className="connect-steps-box" tabIndex={0} role="region" aria-label="The Python example">
+            <Code text={pythonSnippet(m, base, tokens, atRef, off)} testid="python" />
+          </div>
         ) : (
           <p className="muted">The Python example needs the reference's readings: record the reference first.</p>
         )}

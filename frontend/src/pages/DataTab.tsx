@@ -1,7 +1,7 @@
 import { useState } from "react";
 import { api, ApiError, messageOf, type Mapping, type TupleCreate } from "../api/client";
 import { Explain, FileButton, Notice, WriteButton } from "../components/ui";
-import { isPlainDecimal, parseNumber, qty, sig, unitSymbol } from "../format";
+import { exampleSeedFile, isPlainDecimal, parseNumber, qty, sig, unitSymbol } from "../format";
 import { useCan } from "../hooks";
 
 // ------------------------------------------------------------------ CSV
@@ -310,7 +310,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
           reference to be recorded. An optional <code>note</code> column is kept with each point.
         </p>
         <Explain summary="Example file">
-          <pre>{`x,s,note\n-200,62.5,datasheet 10 cm\n-100,31.0,datasheet 20 cm\n100,-30.5,datasheet 40 cm\n200,-55.0,datasheet 60 cm`}</pre>
+          <pre data-testid="example-seed-file">{exampleSeedFile(mapping)}</pre>
         </Explain>
         <div className="row wrap">
           <FileButton
@@ -332,7 +332,7 @@ export function DataTab({ mapping }: { mapping: Mapping }) {
           data-testid="import-text"
           data-write=""
           disabled={!can}
-          placeholder={"x,s,note\n-100,31.0,datasheet"}
+          placeholder={exampleSeedFile(mapping).split("\n").slice(0, 2).join("\n")}
           value={text}
           onChange={(e) => {
             setText(e.target.value);

@@ -97,7 +97,7 @@ export function MappingPage({ id, tab }: { id: number; tab: string | undefined }
               <h2>{m.reference ? "Record the reference again" : "Record the reference"}</h2>
               {m.reference && (
                 <p className="muted">
-                  Do this again when the fixture, the belt stop or a sensor has moved: the current reference is p_ref ={" "}
+                  Do this again when the fixture, a stop or a sensor has moved: the current reference is p_ref ={" "}
                   {qty(m.reference.position, m.unit, { sign: false })} with readings{" "}
                   {Object.entries(m.reference.readings)
                     .map(([k, v]) => `${k} = ${num(v)}`)

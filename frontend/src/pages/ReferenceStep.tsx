@@ -114,8 +114,8 @@ export function ReferenceStep({ mapping, onRecorded }: { mapping: Mapping; onRec
     <div className="reference-step" data-testid="reference-step" ref={box}>
       <ol className="steps">
         <li>
-          <b>Put the part where it belongs</b> — the position your robot program was taught for (the rod exactly at the light barrier, not
-          turned). This is “no change”: every later reading is compared with this one.
+          <b>Put the part where it belongs</b> — the position your robot program was taught for, with no {coordinateLabel(mapping.coordinate).toLowerCase()}
+          {mapping.description ? <> ({mapping.description})</> : null}. This is “no change”: every later reading is compared with this one.
         </li>
         <li>
           <b>Move the robot to its reference position</b> for this part and let the controller send one reading to ChangeCal (run one
