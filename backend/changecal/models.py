@@ -20,8 +20,9 @@ from sqlalchemy import (
     Text,
     TypeDecorator,
     UniqueConstraint,
+    select,
 )
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.orm import DeclarativeBase, Mapped, column_property, mapped_column, relationship
 
 
 def utcnow() -> datetime:
@@ -102,6 +103,10 @@ class Mapping(Base):
     reference_id: Mapped[int | None] = mapped_column(Integer)
     # Bumped by every change to the mapping or its tuples: the key of the fitted-function cache.
     revision: Mapped[int] = mapped_column(Integer, default=0)
+    # How many attempts and corrective loops were started: their numbers within the mapping
+    # are taken from here (one UPDATE of this row, so two starts never share a number).
+    attempts_started: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    loops_started: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
     deleted_at: Mapped[datetime | None]
@@ -229,6 +234,8 @@ class Attempt(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     mapping_id: Mapped[int] = mapped_column(ForeignKey("mappings.id"), index=True)
+    # 1, 2, … within the mapping: what people read ("attempt #3"); the API addresses by id
+    number: Mapped[int] = mapped_column(Integer)
     state: Mapped[str] = mapped_column(String(40))
     readings: Mapped[dict[str, Any]]
     readings_used: Mapped[int] = mapped_column(Integer, default=1)
@@ -259,6 +266,7 @@ class Attempt(Base):
     )
 
     __mapper_args__ = {"version_id_col": version}
+    __table_args__ = (UniqueConstraint("mapping_id", "number", name="uq_attempts_mapping_number"),)
 
 
 class GuidanceStep(Base):
@@ -289,6 +297,7 @@ class CorrectiveLoop(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     mapping_id: Mapped[int] = mapped_column(ForeignKey("mappings.id"), index=True)
+    number: Mapped[int] = mapped_column(Integer)  # 1, 2, … within the mapping
     status: Mapped[str] = mapped_column(String(20))
     reason: Mapped[str | None] = mapped_column(String(60))
     message: Mapped[str | None] = mapped_column(Text)
@@ -314,6 +323,7 @@ class CorrectiveLoop(Base):
     )
 
     __mapper_args__ = {"version_id_col": version}
+    __table_args__ = (UniqueConstraint("mapping_id", "number", name="uq_loops_mapping_number"),)
 
 
 class LoopStep(Base):
@@ -442,3 +452,16 @@ class ApiToken(Base):
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     revoked_at: Mapped[datetime | None]
+
+
+# The numbers people read next to a tuple's or a guidance step's attempt or loop, loaded with
+# the row itself (a correlated lookup by primary key: no query per row).
+CalibrationTuple.attempt_number = column_property(
+    select(Attempt.number).where(Attempt.id == CalibrationTuple.attempt_id)
+    .correlate_except(Attempt).scalar_subquery())
+CalibrationTuple.loop_number = column_property(
+    select(CorrectiveLoop.number).where(CorrectiveLoop.id == CalibrationTuple.loop_id)
+    .correlate_except(CorrectiveLoop).scalar_subquery())
+GuidanceStep.attempt_number = column_property(
+    select(Attempt.number).where(Attempt.id == GuidanceStep.attempt_id)
+    .correlate_except(Attempt).scalar_subquery())

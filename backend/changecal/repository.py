@@ -36,6 +36,17 @@ def get_mapping(
     return row
 
 
+def next_number(session: Session, *, mapping_id: int, kind: str) -> int:
+    """The next attempt's (``kind="attempt"``) or corrective loop's (``"loop"``) number within
+    the mapping: 1, 2, … One UPDATE of the mapping's row, which holds its lock to the end of the
+    transaction, so two starts at once never get the same number."""
+    counter = {"attempt": m.Mapping.attempts_started, "loop": m.Mapping.loops_started}[kind]
+    return session.execute(
+        update(m.Mapping).where(m.Mapping.id == mapping_id)
+        .values({counter: counter + 1}).returning(counter)
+        .execution_options(synchronize_session=False)).scalar_one()
+
+
 def active_tuple_points(session: Session, *, mapping_id: int) -> list[tuple[float, float]]:
     """(x, s) of every active tuple of a mapping."""
     return [(x, s) for x, s in session.execute(

@@ -684,6 +684,7 @@ class SensorResetIn(Strict_):
 class GuidanceStepPublic(BaseModel):
     id: int
     attempt_id: int
+    attempt_number: int = Field(description="The attempt's number within its mapping (1, 2, …).")
     mapping_id: int
     kind: str
     prompt: str
@@ -696,6 +697,8 @@ class GuidanceStepPublic(BaseModel):
 
 class AttemptPublic(ReadingsAdvice, AppliedOffsets):
     id: int
+    number: int = Field(description="The attempt's number within its mapping (1, 2, …), what "
+                                    "people read; the API addresses it by `id`.")
     mapping_id: int
     state: str
     next_action: str = Field(description="What the controller (or a person) does next.")
@@ -802,6 +805,8 @@ class LoopPublic(IgnoredChannels, AppliedOffsets):
     it started (``offsets``), so that every step sees one signal."""
 
     id: int
+    number: int = Field(description="The loop's number within its mapping (1, 2, …), what "
+                                    "people read; the API addresses it by `id`.")
     mapping_id: int
     status: str
     reason: str | None
@@ -854,7 +859,11 @@ class TuplePublic(BaseModel):
                                  "x_uncertainty (a confirmed estimate: the tolerance then).")
     source: str
     attempt_id: int | None
+    attempt_number: int | None = Field(
+        default=None, description="The number within the mapping of the attempt it was learned by.")
     loop_id: int | None
+    loop_number: int | None = Field(
+        default=None, description="The number within the mapping of the loop it was learned by.")
     reference_id: int | None
     note: str
     active: bool

@@ -441,6 +441,7 @@ class GuidanceStep:
     answered_by: str | None = None
     created_at: datetime | None = None
     answered_at: datetime | None = None
+    attempt_number: int = 0  # the attempt's number within its mapping (0: an older service)
 
 
 @dataclass(frozen=True)
@@ -458,6 +459,7 @@ class AttemptInfo:
     clamped: bool
     expected_error: float
     readings: dict[str, float] = field(default_factory=dict)
+    number: int = 0  # 1, 2, … within the mapping, what people read (0: an older service)
     check_by: str = "sensor"
     guidance: str | None = None
     found_position: float | None = None
@@ -517,6 +519,7 @@ class LoopInfo:
     reason: str | None = None
     message: str | None = None
     move_number: int | None = None
+    number: int = 0  # 1, 2, … within the mapping, what people read (0: an older service)
     reference_id: int | None = None
     offsets: dict[str, float] = field(default_factory=dict)
     offset_s: float = 0.0

@@ -1406,7 +1406,7 @@ class CalibrationService:
         tuple_id = repo.attempt_tuple_ids(session, attempt_ids=[row.id]).get(row.id)
         pure = self._pure_attempt(row)
         return sc.AttemptPublic(
-            id=row.id, mapping_id=row.mapping_id, state=row.state,
+            id=row.id, number=row.number, mapping_id=row.mapping_id, state=row.state,
             next_action=_next_action(pure), waiting_for_person=pure.pending_person,
             readings=row.readings, s_act=row.s_act, x_est=row.x_est, p_est=p_ref + row.x_est,
             clamped=row.clamped, expected_error=row.expected_error, check_by=row.check_by,
@@ -1433,6 +1433,7 @@ class CalibrationService:
                                         check_by_person=mapping.check_by == "person")
             row = m.Attempt(
                 mapping_id=mapping.id, state=pure.state, readings=combined.values,
+                number=repo.next_number(session, mapping_id=mapping.id, kind="attempt"),
                 readings_used=est.readings_used, readings_advised=est.readings_advised,
                 advice=est.advice, s_act=est.s,
                 x_est=est.x_est, clamped=est.clamped, expected_error=est.expected_error,
@@ -1630,7 +1631,8 @@ class CalibrationService:
         learned = repo.loop_tuple_counts(session, loop_ids=[row.id]).get(row.id, 0)
         applied = sum(st.move or 0.0 for st in row.steps)
         return sc.LoopPublic(
-            id=row.id, mapping_id=row.mapping_id, status=row.status, reason=row.reason,
+            id=row.id, number=row.number, mapping_id=row.mapping_id, status=row.status,
+            reason=row.reason,
             message=row.message, move=row.next_move,
             move_number=row.moves + 1 if row.next_move is not None else None,
             correction=applied, moves=row.moves,
@@ -1716,6 +1718,8 @@ class CalibrationService:
             step = method.start_loop(s0, self._inverse(session, mapping),
                                      self._loop_config(mapping))
             row = m.CorrectiveLoop(mapping_id=mapping.id, status=step.state.status, state={},
+                                   number=repo.next_number(session, mapping_id=mapping.id,
+                                                           kind="loop"),
                                    moves=0, reference_id=mapping.reference_id,
                                    offsets=applied.to_json(), actor=actor, created_at=now,
                                    updated_at=now)

@@ -43,7 +43,7 @@ def test_plot_updates_live_from_attempts_and_a_corrective_loop(ui, post, api) ->
     tip = page.get_by_test_id("tuple-tip")
     tip.wait_for()
     assert f"Tuple #{tuple_id}" in tip.inner_text()
-    assert f"attempt #{results[1]['id']}" in tip.inner_text()
+    assert f"attempt #{results[1]['number']}" in tip.inner_text()
     ui.shot("02-distance-live-with-provenance", full_page=False)
 
     # The history: the attempts with their outcomes, and the success plot (Figure 8).

@@ -967,6 +967,11 @@ export interface components {
              */
             next_action: string;
             /**
+             * Number
+             * @description The attempt's number within its mapping (1, 2, …), what people read; the API addresses it by `id`.
+             */
+            number: number;
+            /**
              * Offset S
              * @description What the offsets moved the signal by (signal units): Σ coefficient × offset.
              * @default 0
@@ -1498,6 +1503,11 @@ export interface components {
             /** Attempt Id */
             attempt_id: number;
             /**
+             * Attempt Number
+             * @description The attempt's number within its mapping (1, 2, …).
+             */
+            attempt_number: number;
+            /**
              * Created At
              * Format: date-time
              */
@@ -1580,6 +1590,11 @@ export interface components {
             move_number?: number | null;
             /** Moves */
             moves: number;
+            /**
+             * Number
+             * @description The loop's number within its mapping (1, 2, …), what people read; the API addresses it by `id`.
+             */
+            number: number;
             /**
              * Offset S
              * @description What the offsets moved the signal by (signal units): Σ coefficient × offset.
@@ -2715,6 +2730,11 @@ export interface components {
             /** Attempt Id */
             attempt_id: number | null;
             /**
+             * Attempt Number
+             * @description The number within the mapping of the attempt it was learned by.
+             */
+            attempt_number?: number | null;
+            /**
              * Created At
              * Format: date-time
              */
@@ -2725,6 +2745,11 @@ export interface components {
             id: number;
             /** Loop Id */
             loop_id: number | null;
+            /**
+             * Loop Number
+             * @description The number within the mapping of the loop it was learned by.
+             */
+            loop_number?: number | null;
             /** Mapping Id */
             mapping_id: number;
             /** Note */

@@ -135,13 +135,13 @@ export function FitQuality({ mapping, fn }: { mapping: Mapping; fn: ChangeFuncti
                   {a.advice}
                 </span>{" "}
                 <span className="muted">
-                  (the last estimate, attempt #{a.id} at {when(a.created_at)}, combined {a.readings_used} reading{a.readings_used === 1 ? "" : "s"} per
+                  (the last estimate, attempt #{a.number} at {when(a.created_at)}, combined {a.readings_used} reading{a.readings_used === 1 ? "" : "s"} per
                   channel; {a.readings_advised} are advised)
                 </span>
               </>
             ) : (
               <>
-                the last estimate (attempt #{a.id}) combined {a.readings_used} reading{a.readings_used === 1 ? "" : "s"} per channel: enough for the
+                the last estimate (attempt #{a.number}) combined {a.readings_used} reading{a.readings_used === 1 ? "" : "s"} per channel: enough for the
                 tolerance.
               </>
             )}

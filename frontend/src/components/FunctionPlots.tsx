@@ -434,8 +434,8 @@ export function ChangeFunctionPlot({
 }
 
 export function provenance(t: Tuple): string {
-  if (t.attempt_id != null) return `attempt #${t.attempt_id}`;
-  if (t.loop_id != null) return `corrective loop #${t.loop_id}`;
+  if (t.attempt_id != null) return `attempt #${t.attempt_number ?? t.attempt_id}`;
+  if (t.loop_id != null) return `corrective loop #${t.loop_number ?? t.loop_id}`;
   if (t.source === "seed") return t.note ? `seed: ${t.note}` : "entered by hand / imported";
   return "–";
 }

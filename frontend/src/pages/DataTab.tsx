@@ -77,13 +77,13 @@ async function exportTuples(m: Mapping, format: "csv" | "json") {
   const tuples = await api("list_tuples", { path: { mapping_id: m.id }, query: { limit: 100000 } });
   const name = `changecal-${slug(m.name)}-tuples.${format}`;
   if (format === "json") return download(name, "application/json", JSON.stringify({ mapping: m, tuples }, null, 2));
-  const header = ["id", "x", "s", "x_uncertainty", "unit", "signal_unit", "source", "active", "attempt_id", "loop_id", "reference_id", "created_at", "actor", "note", "discard_reason"];
+  const header = ["id", "x", "s", "x_uncertainty", "unit", "signal_unit", "source", "active", "attempt_id", "attempt_number", "loop_id", "loop_number", "reference_id", "created_at", "actor", "note", "discard_reason"];
   download(
     name,
     "text/csv",
     toCsv(
       header,
-      tuples.map((t) => [t.id, t.x, t.s, t.x_uncertainty, m.unit, m.signal_unit, t.source, t.active, t.attempt_id, t.loop_id, t.reference_id, t.created_at, t.actor, t.note, t.discard_reason]),
+      tuples.map((t) => [t.id, t.x, t.s, t.x_uncertainty, m.unit, m.signal_unit, t.source, t.active, t.attempt_id, t.attempt_number, t.loop_id, t.loop_number, t.reference_id, t.created_at, t.actor, t.note, t.discard_reason]),
     ),
   );
 }

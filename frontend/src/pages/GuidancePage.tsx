@@ -148,7 +148,7 @@ export function GuidancePage() {
               return (
                 <li key={`${x.step.id}-${i}`} className={`answered ${next.kind}`} data-answered-attempt={x.attempt.id}>
                   <div>
-                    <b>{byId.get(x.step.mapping_id)?.name ?? `Mapping ${x.step.mapping_id}`}</b> · attempt #{x.attempt.id} · {TITLE[x.step.kind] ?? x.step.kind} · you
+                    <b>{byId.get(x.step.mapping_id)?.name ?? `Mapping ${x.step.mapping_id}`}</b> · attempt #{x.attempt.number} · {TITLE[x.step.kind] ?? x.step.kind} · you
                     answered <b>{x.answer}</b> at {when(x.at)}
                   </div>
                   <div className="next" data-testid="after-answer">
@@ -224,7 +224,7 @@ function StepCard({
         <span className="badge wait">{TITLE[step.kind] ?? step.kind}</span>
         <b>{mapping?.name ?? `Mapping ${step.mapping_id}`}</b>
         <span className="muted">
-          attempt #{step.attempt_id} · waiting since {when(step.created_at)} ({ago(step.created_at, now)})
+          attempt #{step.attempt_number} · waiting since {when(step.created_at)} ({ago(step.created_at, now)})
         </span>
       </div>
       <p className="instruction" data-testid="instruction">

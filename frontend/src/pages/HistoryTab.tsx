@@ -185,7 +185,7 @@ function AttemptItem({ a, mapping }: { a: Attempt; mapping: Mapping }) {
     <li className={`tl-item ${o.cls}`} data-attempt={a.id}>
       <div className="tl-head">
         <span className={`badge ${o.cls}`}>{o.label}</span>
-        <b>Attempt #{a.id}</b>
+        <b>Attempt #{a.number}</b>
         <span className="muted">
           {when(a.created_at)} · {a.actor}
         </span>
@@ -232,7 +232,7 @@ function LoopItem({ l, unit, noise, signalUnit }: { l: Loop; unit: string; noise
     <li className={`tl-item ${o.cls}`} data-loop={l.id}>
       <div className="tl-head">
         <span className={`badge ${o.cls}`}>{o.label}</span>
-        <b>Corrective loop #{l.id}</b>
+        <b>Corrective loop #{l.number}</b>
         <span className="muted">
           {when(l.created_at)} · {l.actor}
         </span>
