@@ -30,7 +30,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
 import numpy as np
@@ -204,9 +204,16 @@ class ServiceBrain:
     """The ChangeCal service, through the SDK: creates the Table 2 mappings, records the
     references, answers attempts and corrective loops."""
 
-    def __init__(self, client: ChangeCal, names: MappingNames = MappingNames()) -> None:
+    def __init__(self, client: ChangeCal, names: MappingNames = MappingNames(), *,
+                 clock_epoch: datetime | None = None) -> None:
+        """``clock_epoch``: the wall time of the cell's t = 0. Given, reference moments carry
+        ``measured_at = clock_epoch + t`` (the cell's simulated clock), so that the service's
+        offset tracking sees the cell's time, not how fast this machine runs the simulation
+        (an experiment runs far faster than real time). None: the service's clock (a cell
+        running in real time)."""
         self.client = client
         self.names = names
+        self.clock_epoch = clock_epoch
         self.ids: dict[str, int] = {}
         self.needs_operator = False   # the last reference moment left a sensor offset waiting
 
@@ -255,13 +262,15 @@ class ServiceBrain:
         return self.client.corrective_loop(self.ids["rotation"], readings)
 
     def reference_moment(self, readings: dict[str, Any], x_uncertainty: float,
-                         note: str) -> float | None:
+                         note: str, t: float | None = None) -> float | None:
         """Sensor 1's readings with the rod at the Distance mapping's reference pose
-        (within ± ``x_uncertainty`` mm): its tracked offset is updated. Returns the offset the
-        service applies to sensor 1 now."""
+        (within ± ``x_uncertainty`` mm), taken at the cell's time ``t``: its tracked offset is
+        updated. Returns the offset the service applies to sensor 1 now."""
+        at = (self.clock_epoch + timedelta(seconds=t)
+              if self.clock_epoch is not None and t is not None else None)
         sensors = self.client.reference_readings(
             self.names.cell, {"sensor1": readings["sensor1"]}, mapping=self.ids["distance"],
-            x_uncertainty=x_uncertainty, note=note)
+            x_uncertainty=x_uncertainty, note=note, measured_at=at)
         self.needs_operator = any(s.needs_operator for s in sensors)
         return next((s.offset for s in sensors if s.channel == "sensor1"), None)
 
@@ -424,7 +433,7 @@ class OracleBrain:
         return _OracleLoop(self, readings)
 
     def reference_moment(self, readings: dict[str, Any], x_uncertainty: float,
-                         note: str) -> float | None:
+                         note: str, t: float | None = None) -> float | None:
         return None   # the oracle knows the drift
 
 
@@ -652,7 +661,7 @@ class Controller:
             return
         cell.set_phase("aligning", "rod held at p_ref: sensor 1's reading is a reference moment")
         applied = self.brain.reference_moment(
-            readings, u, note=f"rod held at p_ref {how} (± {u:g} mm in the cup)")
+            readings, u, note=f"rod held at p_ref {how} (± {u:g} mm in the cup)", t=cell.t)
         if applied is not None:
             rec.sensor1_offset = applied
 

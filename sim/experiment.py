@@ -46,7 +46,7 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
-from datetime import datetime
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -203,6 +203,13 @@ def _sample_function(cc: ChangeCal, mapping: str, at: str, points: int = 97) -> 
             "estimator": fn.estimator}
 
 
+def sim_clock() -> bool:
+    """Whether reference moments carry the cell's simulated time (``CHANGECAL_SIM_CLOCK=1``).
+    Off by default: the drift defaults were measured with the service's clock, on which a run
+    that goes 50× faster than real time sees 1/50 of the offset's random walk per execution."""
+    return os.environ.get("CHANGECAL_SIM_CLOCK", "") not in ("", "0")
+
+
 def run_one(config: Configuration, seed: int, *, n: int, url: str | None,
             scenario: str | Scenario = "paper", progress: Any = None,
             checkpoints: tuple[int, ...] = CHECKPOINTS, run_tag: str = "") -> RunResult:
@@ -225,7 +232,10 @@ def run_one(config: Configuration, seed: int, *, n: int, url: str | None,
         tag = "/".join(t for t in (config.name, f"s{seed}", sc.tag, run_tag) if t)
         names = MappingNames.tagged(tag)
         cc = ChangeCal(url, timeout=30.0)
-        brain = ServiceBrain(cc, names)
+        # CHANGECAL_SIM_CLOCK=1: the cell's simulated clock times the offset tracking
+        # (measured_at), not how fast this machine runs the simulation (see sim/README.md)
+        brain = ServiceBrain(cc, names,
+                             clock_epoch=datetime.now(UTC) if sim_clock() else None)
     ctl = Controller(cell, brain, ctl_cfg)
     try:
         ctl.setup()

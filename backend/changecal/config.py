@@ -62,6 +62,9 @@ class Settings(BaseSettings):
     # the largest request body in bytes (413 above it; 0: no limit). 4 MiB holds the largest
     # import (10 000 tuples) with readings and notes; see docs/decisions.md
     max_body_bytes: int = Field(default=4 * MIB, ge=0)
+    # how far ahead of the service's clock a controller's `measured_at` may be (a simulated
+    # cell running faster than real time is ahead by its lead; a wrong clock beyond is refused)
+    clock_skew_seconds: float = Field(default=86400.0, ge=0)
     # a connection that has not sent a whole request head this long after connecting (or after
     # its last answer) is closed; open connections (event streams included) are capped (503)
     header_timeout_seconds: float = Field(default=10.0, gt=0, le=600)

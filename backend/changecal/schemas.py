@@ -602,6 +602,12 @@ class ReferenceReadingsIn(Strict_):
         default={}, max_length=16, description="The pose's own uncertainty per channel, in "
         "sensor units (1 σ), instead of deriving it from x_uncertainty.")
     note: Text = Field(default="", description="Where the part was, in words.")
+    measured_at: IsoDateTime | None = Field(
+        default=None, description="When the readings were taken, by the controller's clock "
+        "(with its time zone); default: when the request arrives. The offset's random walk "
+        "runs on these times (a simulated cell sends its simulated clock). At most "
+        "`clock_skew_seconds` ahead of the service's clock; one before the sensor's last "
+        "update counts as that update's time.")
 
 
 class SensorUpdatePublic(BaseModel):

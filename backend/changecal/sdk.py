@@ -1289,14 +1289,19 @@ class ChangeCal:
     def reference_readings(self, cell: str, readings: Readings, *,
                            mapping: MappingRef | None = None, x_uncertainty: float = 0.0,
                            pose_sigma: _MappingABC[str, float] | None = None,
-                           note: str = "") -> list[Sensor]:
+                           note: str = "", measured_at: datetime | None = None) -> list[Sensor]:
         """Raw readings of ``cell``'s sensors taken while the part stood at a known pose (a
         reference moment): ``mapping``'s reference pose (its reference readings are each
         channel's baseline there), within ``± x_uncertainty`` in its task units, or with the
         pose's own σ per channel (``pose_sigma``, sensor units). Each channel's tracked offset
         is updated and applied to every mapping of the cell that reads it; returns the
-        sensors as they stand now."""
+        sensors as they stand now. ``measured_at`` (with a time zone): when the readings were
+        taken by the controller's clock, if not when the request arrives."""
         body: dict[str, Any] = {"readings": _readings(readings), "note": note}
+        if measured_at is not None:
+            if measured_at.tzinfo is None:
+                raise ValueError("measured_at needs a time zone (e.g. datetime.now(UTC))")
+            body["measured_at"] = measured_at.isoformat()
         if mapping is not None:
             body["mapping"] = self._mapping_id(mapping)
         if x_uncertainty:

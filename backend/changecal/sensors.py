@@ -151,10 +151,23 @@ class SensorOps:
         band = _min_band(readers)
         return None if band is None else self.svc.settings.drift_auto_max_bands * band
 
+    def _measured_at(self, body: sc.ReferenceReadingsIn, now: datetime) -> float:
+        """The readings' time in seconds: the controller's ``measured_at`` (at most
+        ``clock_skew_seconds`` ahead of ``now``), else ``now``."""
+        if body.measured_at is None:
+            return now.timestamp()
+        skew = self.svc.settings.clock_skew_seconds
+        ahead = (body.measured_at - now).total_seconds()
+        if ahead > skew:
+            raise Invalid(f"measured_at is {ahead:.0f} s ahead of the service's clock (at most "
+                          f"{skew:g} s, the setting clock_skew_seconds): check the controller's "
+                          "clock", field="measured_at")
+        return body.measured_at.timestamp()
+
     @staticmethod
     def _config(sigma: float, readers: list[tuple[m.Mapping, float]]) -> mo.OffsetConfig:
         """The filter for a channel whose readings have noise ``sigma``: the offset wanders by
-        about one σ a minute, and starts known to within the smallest noise band per unit of
+        about one σ in two minutes, and starts known to within the smallest noise band per unit of
         the channel among the mappings that read it (3 σ without any)."""
         var = max(sigma, 1e-9) ** 2
         band = _min_band(readers)
@@ -478,7 +491,7 @@ class SensorOps:
                 pose = (self._pose_value(session, pose_mapping, ch)
                         if pose_mapping is not None else None)
                 plans.append((ch, pose, self._pose_var(session, body, pose_mapping, ch)))
-            t = now.timestamp()
+            t = self._measured_at(body, now)
             out = []
             for ch, pose, pose_var in plans:
                 pose_value = pose[0] if pose is not None else None

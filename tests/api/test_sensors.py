@@ -258,6 +258,8 @@ def test_bad_input_is_a_422_naming_the_field_and_writes_nothing(client):
     bad({"readings": {"sensor1": 1.0}, "pose_sigma": {"sensor2": 1.0}}, "pose_sigma.sensor2")
     bad({"readings": {"sensor1": 1.0}, "pose_sigma": {"sensor1": -1.0}}, "pose_sigma.sensor1")
     bad({"readings": {"sensor1": 1.0}, "extra": 1}, "extra")
+    bad({"readings": {"sensor1": 1.0}, "measured_at": "2026-12-21T10:00:00"}, "measured_at")
+    bad({"readings": {"sensor1": 1.0}, "measured_at": "3026-01-01T00:00:00Z"}, "measured_at")
     # the Rotation mapping reads two channels: its slope does not say how the pose moves one
     bad({"readings": {"sensor1": 300.0}, "mapping": rot["id"], "x_uncertainty": 1.0},
         "x_uncertainty")
@@ -306,3 +308,26 @@ def test_a_waiting_proposal_from_residuals_gives_way_to_the_sensor_that_explains
     # and what is estimated now has the offset taken out
     e = estimate(client, m, distance_signal(50.0) + 20.0)
     assert e["x_est"] == pytest.approx(50.0, abs=8.0)
+
+
+def test_the_random_walk_runs_on_the_controllers_clock(client):
+    """``measured_at``: the same two readings taken 1 s and 2 h apart by the controller's clock
+    (a simulated cell sends its simulated time): after 2 h the offset is less certain, so the
+    second reading moves it further, whatever the time between the requests."""
+    from datetime import UTC, datetime, timedelta
+
+    moved = {}
+    start = datetime.now(UTC) - timedelta(days=1)
+    for cell, gap in (("T1", 1.0), ("T2", 7200.0)):
+        a = mapping(client, cell=cell, name=f"Distance {cell}", ref={"sensor1": S_REF})
+        for i, at in enumerate((start, start + timedelta(seconds=gap))):
+            out = reference_readings(client, cell, {"sensor1": [S_REF + 4.0 * i] * NINE},
+                                     mapping=a["id"], measured_at=at.isoformat())
+        moved[cell] = out["sensors"][0]["estimate"]
+    assert 0.0 < moved["T1"] < moved["T2"] <= 4.0 + 1e-9, moved
+    # a reading dated before the sensor's last update counts as at that update: no walk back
+    before = sensors(client, "T2")["sensor1"]["sigma"]
+    a2 = client.get(f"{API}/mappings", params={"name": "Distance T2"}).json()[0]
+    reference_readings(client, "T2", {"sensor1": [S_REF + 4.0] * NINE}, mapping=a2["id"],
+                       measured_at=start.isoformat())
+    assert sensors(client, "T2")["sensor1"]["sigma"] <= before

@@ -294,3 +294,22 @@ def test_pose_variance_is_a_uniform_pose_through_the_slope() -> None:
     # ±10 task units at a slope of -2 signal units per task unit: (2 · 10)² / 3
     assert pose_variance(-2.0, 10.0) == pytest.approx(400.0 / 3.0)
     assert pose_variance(5.0, 0.0) == 0.0
+
+
+@given(st.lists(st.floats(min_value=0.0, max_value=1e5), min_size=2, max_size=30), sigmas, seeds)
+@PROPS
+def test_time_never_goes_back_and_an_earlier_reading_adds_no_walk(times, sigma, seed):
+    """Readings stamped by clocks that disagree: the state's time is the latest seen, and a
+    reading dated before it is used as if taken then (the variance grows by nothing)."""
+    cfg = OffsetConfig(process_var=sigma**2 / 120.0, per="second", initial_var=sigma**2)
+    rng = np.random.default_rng(seed)
+    tr = OffsetTracker.start(cfg)
+    latest = None
+    for t in times:
+        before = tr
+        tr, res = tr.step(float(rng.normal(0.0, sigma)), sigma**2, cfg, t=t)
+        if latest is not None and t <= latest:
+            assert res.prior_var == pytest.approx(before.variance)
+        latest = t if latest is None else max(latest, t)
+        assert tr.t == latest
+    assert tr.reset(cfg, t=min(times)).t == latest

@@ -274,9 +274,12 @@ class OffsetTracker:
 
     def step(self, y: float, r: float, config: OffsetConfig, *, t: float | None = None
              ) -> tuple[OffsetTracker, StepResult]:
-        """Use one observation ``(y, r)`` (:func:`observation`) taken at time ``t``."""
+        """Use one observation ``(y, r)`` (:func:`observation`) taken at time ``t``. A time
+        before the last update's counts as that time (no random walk in between, and the
+        state's time never goes back: readings may come from clocks that disagree a little)."""
         if not (math.isfinite(y) and math.isfinite(r) and r >= 0):
             raise ValueError("the observation must be finite, with a variance >= 0")
+        t = _not_before(t, self.t)
         prior = self.predicted(config, t)
         u = update(prior.offset, prior.variance, y, r, gate=config.gate, mode=config.mode)
         z = float(u.z)
@@ -321,6 +324,7 @@ class OffsetTracker:
               t: float | None = None) -> OffsetTracker:
         """Start afresh at ``offset`` (an operator's reset): the counters stay, the variance
         is the initial one, any run of outliers is forgotten."""
+        t = _not_before(t, self.t)
         return replace(self, offset=float(offset), variance=config.initial_var,
                        t=t if t is not None else self.t, run_sign=0, run_g=0.0, run_y=(),
                        run_r=(),
@@ -346,6 +350,13 @@ class OffsetTracker:
                    run_y=tuple(float(v) for v in data.get("run_y", ())),
                    run_r=tuple(float(v) for v in data.get("run_r", ())),
                    last_z=None if z is None else float(z))
+
+
+def _not_before(t: float | None, last: float | None) -> float | None:
+    """``t``, or ``last`` where ``t`` is earlier (or missing)."""
+    if t is None:
+        return last
+    return t if last is None else max(t, last)
 
 
 def _run_mean(run_y: tuple[float, ...], run_r: tuple[float, ...]) -> tuple[float, float]:

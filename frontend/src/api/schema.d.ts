@@ -2320,6 +2320,11 @@ export interface components {
              */
             mapping?: number | null;
             /**
+             * Measured At
+             * @description When the readings were taken, by the controller's clock (with its time zone); default: when the request arrives. The offset's random walk runs on these times (a simulated cell sends its simulated clock). At most `clock_skew_seconds` ahead of the service's clock; one before the sensor's last update counts as that update's time.
+             */
+            measured_at?: string | null;
+            /**
              * Note
              * @description Where the part was, in words.
              * @default
