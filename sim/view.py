@@ -328,9 +328,11 @@ def build_scene(server: viser.ViserServer, snap: CellSnapshot) -> SceneHandles:
         beams.append(scene.add_line_segments(
             f"/sensors/{s.name}/beam", np.array([[o * MM, (o + d * s.distance_mm) * MM]]),
             reading_color(s.raw), thickness=0.007))
+        # the label grows from the sensor towards the belt (into the scene), not outwards,
+        # where the docked plots panel would clip it
         labels.append(scene.add_label(
-            f"/sensors/{s.name}/label", s.name, position=o * MM + np.array([-0.03, 0.0, 0.05]),
-            font_screen_scale=1.05, anchor="bottom-right"))
+            f"/sensors/{s.name}/label", s.name, position=o * MM + np.array([0.02, 0.0, 0.05]),
+            font_screen_scale=1.05, anchor="bottom-left"))
 
     # The rod and the gripper (a Cartesian robot: vacuum cup, body, z-axis stem, gantry).
     rod = scene.add_cylinder("/rod", radius=r * MM, height=snap.rod_length_mm * MM, color=STEEL,
