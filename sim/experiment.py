@@ -204,10 +204,11 @@ def _sample_function(cc: ChangeCal, mapping: str, at: str, points: int = 97) -> 
 
 
 def sim_clock() -> bool:
-    """Whether reference moments carry the cell's simulated time (``CHANGECAL_SIM_CLOCK=1``).
-    Off by default: the drift defaults were measured with the service's clock, on which a run
-    that goes 50× faster than real time sees 1/50 of the offset's random walk per execution."""
-    return os.environ.get("CHANGECAL_SIM_CLOCK", "") not in ("", "0")
+    """Whether reference moments carry the cell's simulated time (the default;
+    ``CHANGECAL_SIM_CLOCK=0``: the service's clock, on which a run that goes 50× faster than
+    real time sees 1/50 of the offset's random walk per execution, and a result depends on the
+    machine)."""
+    return os.environ.get("CHANGECAL_SIM_CLOCK", "1") != "0"
 
 
 def run_one(config: Configuration, seed: int, *, n: int, url: str | None,
@@ -232,8 +233,8 @@ def run_one(config: Configuration, seed: int, *, n: int, url: str | None,
         tag = "/".join(t for t in (config.name, f"s{seed}", sc.tag, run_tag) if t)
         names = MappingNames.tagged(tag)
         cc = ChangeCal(url, timeout=30.0)
-        # CHANGECAL_SIM_CLOCK=1: the cell's simulated clock times the offset tracking
-        # (measured_at), not how fast this machine runs the simulation (see sim/README.md)
+        # the cell's simulated clock times the offset tracking (measured_at), not how fast
+        # this machine runs the simulation (CHANGECAL_SIM_CLOCK=0: the service's clock)
         brain = ServiceBrain(cc, names,
                              clock_epoch=datetime.now(UTC) if sim_clock() else None)
     ctl = Controller(cell, brain, ctl_cfg)

@@ -18,6 +18,7 @@ mapping; an operator can reset a sensor and undo the reset.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from datetime import datetime
@@ -36,9 +37,13 @@ from changecal.method import readings as mr
 if TYPE_CHECKING:
     from changecal.service import CalibrationService, IdempotencyKey
 
-#: The random walk of an offset: about one σ of a reading per this many seconds
-#: (``q = σ² / DRIFT_SECONDS`` per second).
+#: The random walk of an offset's level: about one σ of a reading per this many seconds
+#: (``q = σ² / DRIFT_SECONDS`` per second); a warm-up is the rate's, a knock a step's.
 DRIFT_SECONDS = 120.0
+#: The offset's rate (a warm-up): typically up to one σ of a reading per this many seconds,
+#: lasting about RATE_TIME seconds (0: no rate, the level alone).
+RATE_SECONDS = 60.0
+RATE_TIME = 600.0
 HISTORY = 50   # updates listed per sensor by default
 
 
@@ -166,15 +171,18 @@ class SensorOps:
 
     @staticmethod
     def _config(sigma: float, readers: list[tuple[m.Mapping, float]]) -> mo.OffsetConfig:
-        """The filter for a channel whose readings have noise ``sigma``: the offset wanders by
-        about one σ in two minutes, and starts known to within the smallest noise band per unit of
-        the channel among the mappings that read it (3 σ without any)."""
+        """The filter for a channel whose readings have noise ``sigma``: the offset's level
+        wanders by about one σ in two minutes, its rate (a warm-up) is up to about one σ a
+        minute for about ten minutes; it starts known to within the smallest noise band per
+        unit of the channel among the mappings that read it (3 σ without any)."""
         var = max(sigma, 1e-9) ** 2
         band = _min_band(readers)
         if band is None:
             band = 3.0 * sigma
         return mo.OffsetConfig(process_var=var / DRIFT_SECONDS, per="second",
-                               initial_var=max(var, band ** 2))
+                               initial_var=max(var, band ** 2),
+                               rate_sigma=(math.sqrt(var) / RATE_SECONDS if RATE_SECONDS else 0.0),
+                               rate_time=RATE_TIME)
 
     @staticmethod
     def _scale(sensor: m.Sensor | None, readers: list[tuple[m.Mapping, float]],

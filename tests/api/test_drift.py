@@ -353,3 +353,22 @@ def test_a_case_2_mapping_is_never_re_referenced_from_its_own_residuals(client):
         o["success"] and (o["under_drift"] or o["tuples_dropped"] > 0)
         for o in stats["outcomes"])
     assert sum(o["under_drift"] for o in stats["outcomes"]) == len(under)
+
+
+def test_a_tracked_sensors_mapping_is_not_re_referenced_from_residuals(client):
+    """The mapping's sensor is tracked (reference moments measure its offset directly): an
+    offset that residuals alone suggest, even within the bound, waits for a person. The same
+    knock on a mapping whose sensor is not tracked is re-referenced by itself (the test
+    above), so the difference is the tracking."""
+    m = make_distance(client, name="tracked", cell="tracked-cell")
+    post(client, "/cells/tracked-cell/reference-readings",
+         {"readings": {"sensor1": [S_REF] * 9}, "mapping": m["id"]})
+    learn(client, m, 25)
+    ref = mapping_now(client, m)["reference"]
+    learn(client, m, 8, offset=12.0, seed=1)   # within 3 bands (15): auto would apply it
+    (ep,) = episodes(client, m)
+    assert ep["source"] == "residuals" and ep["needs_operator"], ep
+    assert "re_referenced" not in [a["action"] for a in ep["actions"]]
+    assert "tracked from reference moments" in ep["message"]
+    assert mapping_now(client, m)["reference"]["id"] == ref["id"]
+    assert ep["proposal"]["offset_s"] == pytest.approx(12.0, abs=1.5)

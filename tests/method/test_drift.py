@@ -165,18 +165,21 @@ def test_classify_tells_a_signal_offset_from_a_position_shift():
 @settings(max_examples=300, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True), st.floats(min_value=0.0, max_value=1e6),
        st.booleans(), st.sampled_from(["residuals", "reference_check"]),
-       st.floats(min_value=0.5, max_value=10))
+       st.floats(min_value=0.5, max_value=10), st.booleans())
 def test_an_automatic_re_reference_is_bounded_and_never_case_2_from_residuals(
-        offset, band, case2, source, max_bands):
+        offset, band, case2, source, max_bands, tracked):
     why = auto_re_reference(offset, noise_band=band, motion_alters_signal=case2, source=source,
-                            max_bands=max_bands)
+                            max_bands=max_bands, tracked=tracked)
     if why is None:
         assert math.isfinite(offset) and abs(offset) <= max_bands * band
         assert not (case2 and source == "residuals")
+        assert not (tracked and source == "residuals")
     else:
         assert why
     if case2 and source == "residuals":
         assert why is not None and "not re-referenced" in why
+    if tracked and source == "residuals":
+        assert why is not None and "tracked from reference moments" in why or case2
 
 
 @settings(max_examples=200, deadline=None)

@@ -6,6 +6,7 @@ bounded lag."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -313,3 +314,58 @@ def test_time_never_goes_back_and_an_earlier_reading_adds_no_walk(times, sigma, 
         latest = t if latest is None else max(latest, t)
         assert tr.t == latest
     assert tr.reset(cfg, t=min(times)).t == latest
+
+
+@given(sigmas, st.floats(min_value=0.2, max_value=2.0), st.sampled_from([1, -1]), seeds)
+@PROPS
+def test_a_trend_follows_a_ramp_that_the_level_alone_lags(sigma, per_minute, sign, seed):
+    """A warm-up: the offset rises by ``per_minute`` σ a minute, read every 10 s. After 60
+    readings the level-only filter lags it by about rate / gain; with a rate it does not."""
+    rate = sign * per_minute * sigma / 60.0
+    level = OffsetConfig(process_var=sigma**2 / 120.0, initial_var=sigma**2)
+    trend = replace(level, rate_sigma=sigma / 60.0, rate_time=600.0)
+    rng = np.random.default_rng(seed)
+    a, b = OffsetTracker.start(level, t=0.0), OffsetTracker.start(trend, t=0.0)
+    lag_a, lag_b, rates = [], [], []
+    for i in range(1, 121):
+        t = 10.0 * i
+        y = rate * t + float(rng.normal(0.0, sigma))
+        a, _ = a.step(y, sigma**2, level, t=t)
+        b, _ = b.step(y, sigma**2, trend, t=t)
+        if i > 60:
+            lag_a.append(rate * t - a.offset)
+            lag_b.append(rate * t - b.offset)
+            rates.append(b.rate)
+    assert abs(np.mean(lag_b)) < 0.5 * abs(np.mean(lag_a)) + 0.2 * sigma
+    assert np.sign(np.mean(rates)) == sign
+
+
+@given(sigmas, seeds)
+@PROPS
+def test_without_a_rate_the_tracker_is_the_level_filter(sigma, seed):
+    cfg = OffsetConfig(process_var=sigma**2 / 120.0, initial_var=sigma**2)
+    rng = np.random.default_rng(seed)
+    tr = OffsetTracker.start(cfg, t=0.0)
+    ys = rng.normal(0.0, sigma, 30)
+    o, p = 0.0, sigma**2
+    for i, y in enumerate(ys, start=1):
+        tr, res = tr.step(float(y), sigma**2, cfg, t=10.0 * i)
+        assert tr.rate == 0.0 and tr.cov == 0.0
+        # the scalar recursion of predict() and update(), where no step was found
+        _, p = predict(o, p, 10.0, cfg.process_var, cfg.max_var)
+        u = update(o, p, float(y), sigma**2, gate=cfg.gate, mode=cfg.mode)
+        o, p = (res.offset, res.variance) if res.step else (float(u.offset), float(u.variance))
+        assert tr.offset == pytest.approx(o) and tr.variance == pytest.approx(p)
+
+
+@given(st.floats(min_value=-1.0, max_value=1.0), st.floats(min_value=1e3, max_value=1e7))
+@PROPS
+def test_a_long_gap_extrapolates_the_rate_by_at_most_its_time(rate, gap):
+    """A warm-up's rate decays: after a night the level has moved by at most rate · τ."""
+    cfg = OffsetConfig(process_var=1e-3, initial_var=1.0, rate_sigma=0.01, rate_time=600.0,
+                       max_var=100.0)
+    tr = replace(OffsetTracker.start(cfg, t=0.0), rate=rate)
+    later = tr.predicted(cfg, t=gap)
+    assert abs(later.offset) <= abs(rate) * 600.0 + 1e-9
+    assert abs(later.rate) <= abs(rate)
+    assert later.variance <= cfg.max_var and later.rate_var <= cfg.rate_sigma**2 + 1e-12

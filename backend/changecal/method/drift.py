@@ -283,7 +283,7 @@ def size_in_task_units(fn: Any, offset_s: float, *, lo: float, hi: float) -> flo
 
 def auto_re_reference(offset_s: float, *, noise_band: float, motion_alters_signal: bool,
                       source: str, max_bands: float = AUTO_RE_REFERENCE_MAX_BANDS,
-                      already: float = 0.0) -> str | None:
+                      already: float = 0.0, tracked: bool = False) -> str | None:
     """Whether ``auto`` may re-reference by ``offset_s`` by itself: None if it may, else why
     not (then the episode waits for an operator, with the offset as its proposal).
 
@@ -295,10 +295,18 @@ def auto_re_reference(offset_s: float, *, noise_band: float, motion_alters_signa
       reference's whole automatic move: ``already`` (what ChangeCal moved the reference by
       itself since a person last recorded or accepted one) plus ``offset_s``. Alarms that
       each stay within the bound cannot walk a reference away step by step.
+    - An offset of a signal whose sensor is ``tracked`` (reference moments measure its offset
+      directly, and that offset is applied already) is not re-referenced from residuals: the
+      direct measurement says what the sensor's offset is; residuals that disagree are as
+      likely a wrong early fit (failed grasps are large residuals by selection) as a drift.
     """
     if motion_alters_signal and source == "residuals":
         return ("the robot's motion alters this mapping's signal: it is not re-referenced from "
                 "its own residuals (check the reference, or apply the proposed offset)")
+    if tracked and source == "residuals":
+        return ("its sensor's offset is tracked from reference moments, which measure it "
+                "directly: residuals alone do not move the reference (check the reference, or "
+                "apply the proposed offset)")
     if not math.isfinite(offset_s):
         return f"the offset {offset_s!r} is not a number"
     bound = max_bands * noise_band

@@ -78,6 +78,12 @@ class OffsetConfig:
       which smaller innovations of one sign reach too, after more readings.
     - ``max_var``: the variance never grows beyond this by the random walk alone (a sensor
       not read for a week is uncertain, not infinitely so).
+    - ``rate_sigma``, ``rate_time``: the offset's *rate* (a warm-up drifts one way for a while)
+      as a second state: a mean-reverting random walk (Ornstein–Uhlenbeck) with stationary σ
+      ``rate_sigma`` (units per ``per``) and correlation time ``rate_time``; the level moves by
+      the rate as well as by its own walk. A filter of the level alone lags a ramp by about
+      rate / gain; with the rate it follows it, and the rate's decay keeps a long gap (a night)
+      from extrapolating a warm-up for hours. 0 (the default): the level only.
     """
 
     process_var: float = 1e-3
@@ -88,6 +94,13 @@ class OffsetConfig:
     step_after: int = 2
     allowance: float = 0.5
     max_var: float = math.inf
+    rate_sigma: float = 0.0
+    rate_time: float = 600.0
+
+    @property
+    def trend(self) -> bool:
+        """Whether the offset has a rate (a warm-up's slope) as well as a level."""
+        return self.rate_sigma > 0
 
     @property
     def step_threshold(self) -> float:
@@ -110,6 +123,10 @@ class OffsetConfig:
             raise ValueError("max_var must be > 0")
         if not 0 <= self.allowance < self.gate:
             raise ValueError("allowance must be >= 0 and below the gate")
+        if not (math.isfinite(self.rate_sigma) and self.rate_sigma >= 0):
+            raise ValueError(f"rate_sigma must be a finite number >= 0, got {self.rate_sigma!r}")
+        if not (math.isfinite(self.rate_time) and self.rate_time > 0):
+            raise ValueError(f"rate_time must be a finite number > 0, got {self.rate_time!r}")
 
 
 # ----------------------------------------------------------------------------- array functions
@@ -237,7 +254,9 @@ class OffsetTracker:
     ``offset``/``variance`` the estimate; ``t`` the time of the last update (seconds, any
     epoch; ``None`` before the first); ``readings`` updates so far; ``outliers`` and
     ``rejected`` counted; the current run on one side (``run_sign``, its sum ``run_g``, its
-    readings' ``y`` and ``r``), which becomes a step at ``config.step_threshold``.
+    readings' ``y`` and ``r``), which becomes a step at ``config.step_threshold``; with a
+    trend (``config.rate_sigma``), the ``rate`` per unit of time, its variance and its
+    covariance with the offset.
     """
 
     offset: float = 0.0
@@ -252,11 +271,15 @@ class OffsetTracker:
     run_y: tuple[float, ...] = ()
     run_r: tuple[float, ...] = ()
     last_z: float | None = None
+    rate: float = 0.0
+    rate_var: float = 0.0
+    cov: float = 0.0   # between the offset and its rate
 
     @classmethod
     def start(cls, config: OffsetConfig, *, offset: float = 0.0,
               t: float | None = None) -> OffsetTracker:
-        return cls(offset=float(offset), variance=config.initial_var, t=t)
+        return cls(offset=float(offset), variance=config.initial_var, t=t,
+                   rate_var=config.rate_sigma ** 2)
 
     @property
     def sigma(self) -> float:
@@ -269,8 +292,20 @@ class OffsetTracker:
             elapsed = 1.0 if self.readings else 0.0
         else:
             elapsed = 0.0 if (t is None or self.t is None) else max(0.0, t - self.t)
-        _, p = predict(self.offset, self.variance, elapsed, config.process_var, config.max_var)
-        return replace(self, variance=float(p))
+        if not config.trend:
+            _, p = predict(self.offset, self.variance, elapsed, config.process_var,
+                           config.max_var)
+            return replace(self, variance=float(p))
+        # the level and its mean-reverting rate over `elapsed`: x' = F x, P' = F P Fᵀ + Q
+        a = math.exp(-elapsed / config.rate_time)
+        b = config.rate_time * (1.0 - a)            # ∫ of the decaying rate over the gap
+        poo = (self.variance + 2.0 * b * self.cov + b * b * self.rate_var
+               + config.process_var * elapsed)
+        pov = a * (self.cov + b * self.rate_var)
+        pvv = a * a * self.rate_var + config.rate_sigma ** 2 * (1.0 - a * a)
+        poo = min(poo, config.max_var)
+        return replace(self, offset=self.offset + b * self.rate, variance=float(poo),
+                       rate=a * self.rate, rate_var=float(pvv), cov=float(pov))
 
     def step(self, y: float, r: float, config: OffsetConfig, *, t: float | None = None
              ) -> tuple[OffsetTracker, StepResult]:
@@ -289,6 +324,15 @@ class OffsetTracker:
         run_y, run_r = prior.run_y, prior.run_r
         offset, variance = float(u.offset), float(u.variance)
         weight = float(u.weight)
+        rate, rate_var, cov = prior.rate, prior.rate_var, prior.cov
+        if config.trend and prior.variance > 0:
+            # the level's update is the scalar one (the reading sees the level only); the rate
+            # moves with it through their covariance, and loses the same share of its variance
+            ratio = prior.cov / prior.variance
+            f = (prior.variance - variance) / prior.variance
+            rate = prior.rate + ratio * (offset - prior.offset)
+            rate_var = max(prior.rate_var - f * prior.cov * ratio, 0.0)
+            cov = prior.cov * (1.0 - f)
         step = False
         # the run: a one-sided CUSUM of the innovations (clipped to the gate, so that one
         # outlier adds at most gate − k), of readings that agree with each other
@@ -309,13 +353,15 @@ class OffsetTracker:
             # a step: the readings of the run agree with each other, not with the old offset
             offset, variance = _run_mean(run_y, run_r)
             weight, step = 1.0, True
+            rate, rate_var, cov = 0.0, config.rate_sigma ** 2, 0.0   # a knock, not a trend
             run_sign, run_g, run_y, run_r = 0, 0.0, (), ()
         rejected = outlier and not step and (config.mode == "reject")
         new = replace(
             prior, offset=offset, variance=variance, t=t if t is not None else prior.t,
             readings=prior.readings + 1, outliers=prior.outliers + outlier,
             rejected=prior.rejected + rejected, steps=prior.steps + step, run_sign=run_sign,
-            run_g=run_g, run_y=run_y, run_r=run_r, last_z=z)
+            run_g=run_g, run_y=run_y, run_r=run_r, last_z=z, rate=rate, rate_var=rate_var,
+            cov=cov)
         return new, StepResult(y=float(y), r=float(r), prior=prior.offset,
                                prior_var=prior.variance, offset=offset, variance=variance, z=z,
                                weight=weight, outlier=outlier, step=step, rejected=rejected)
@@ -327,8 +373,8 @@ class OffsetTracker:
         t = _not_before(t, self.t)
         return replace(self, offset=float(offset), variance=config.initial_var,
                        t=t if t is not None else self.t, run_sign=0, run_g=0.0, run_y=(),
-                       run_r=(),
-                       last_z=None)
+                       run_r=(), last_z=None, rate=0.0, rate_var=config.rate_sigma ** 2,
+                       cov=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -349,7 +395,9 @@ class OffsetTracker:
                    run_g=float(data.get("run_g", 0.0)),
                    run_y=tuple(float(v) for v in data.get("run_y", ())),
                    run_r=tuple(float(v) for v in data.get("run_r", ())),
-                   last_z=None if z is None else float(z))
+                   last_z=None if z is None else float(z),
+                   rate=float(data.get("rate", 0.0)), rate_var=float(data.get("rate_var", 0.0)),
+                   cov=float(data.get("cov", 0.0)))
 
 
 def _not_before(t: float | None, last: float | None) -> float | None:
