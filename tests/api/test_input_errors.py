@@ -36,27 +36,40 @@ def _date_time_params(client: TestClient) -> list[tuple[str, str, str]]:
     return found
 
 
-def test_the_date_time_inputs_are_the_tuples_window_and_the_function_time(client):
+def test_the_date_time_inputs_are_the_tuples_window_the_function_time_and_measured_at(client):
     assert sorted(_date_time_params(client)) == [
         ("get", "/api/v1/mappings/{mapping_id}/function", "at"),
         ("get", "/api/v1/mappings/{mapping_id}/tuples", "since"),
         ("get", "/api/v1/mappings/{mapping_id}/tuples", "until"),
+        ("post", "/api/v1/cells/{cell}/reference-readings", "body.measured_at"),
     ]
+
+
+# a body that is valid apart from the date-time, per operation that takes one in its body
+BODIES = {"/api/v1/cells/{cell}/reference-readings": {"readings": {"sensor1": 400.0}}}
+
+
+def _send(client, method: str, path: str, url: str, name: str, value: str):
+    """The request with the date-time input ``name`` (``body.<field>`` or a query parameter)."""
+    if name.startswith("body."):
+        return client.request(method, url, json={**BODIES[path], name.removeprefix("body."): value})
+    return client.request(method, url, params={name: value})
 
 
 def test_every_date_time_without_a_zone_is_a_422_naming_it(client, distance):
     params = _date_time_params(client)
     assert params
     for method, path, name in params:
-        url = path.replace("{mapping_id}", str(distance["id"]))
-        r = client.request(method, url, params={name: NAIVE})
+        url = path.replace("{mapping_id}", str(distance["id"])).replace("{cell}", distance["cell"])
+        field = name.removeprefix("body.") if name.startswith("body.") else f"query.{name}"
+        r = _send(client, method, path, url, name, NAIVE)
         assert r.status_code == 422, (path, name, r.text)
         errors = r.json()["errors"]
-        assert [e["field"] for e in errors] == [f"query.{name}"], r.text
+        assert [e["field"] for e in errors] == [field], r.text
         assert "time zone" in errors[0]["message"], r.text
         # the same moment with a zone is taken
         for zoned in (NAIVE + "Z", NAIVE + "+00:00", "2026-01-01T01:00:00.5+01:00"):
-            r = client.request(method, url, params={name: zoned})
+            r = _send(client, method, path, url, name, zoned)
             assert r.status_code in (200, 404), (path, name, zoned, r.text)  # 404: did not exist
 
 
