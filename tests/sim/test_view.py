@@ -280,10 +280,16 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
                     x, y, w, h = (int(v) for v in scene[:4])
                     return img[y + h // 8: y + h * 7 // 8, x + w // 8: x + w * 7 // 8]
 
-                # Software rendering is slow: wait until the scene is drawn (not plain white).
+                # Software rendering is slow: wait until the scene is drawn (not plain white,
+                # and the belt there: a frame can be grabbed with the gantry drawn and the
+                # belt not yet, as CI saw once)
+                def drawn(img: np.ndarray) -> bool:
+                    px = scene_px(img)
+                    return px.std() >= 30 and _fraction(px, px.max(axis=-1) < 110) > 0.03
+
                 deadline = time.monotonic() + 30
                 img = grab()
-                while time.monotonic() < deadline and scene_px(img).std() < 30:
+                while time.monotonic() < deadline and not drawn(img):
                     page.wait_for_timeout(500)
                     img = grab()
                 text = page.inner_text("body")
