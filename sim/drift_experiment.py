@@ -185,9 +185,9 @@ def _service_details(url: str, names: MappingNames, records: list[ExecutionRecor
     before the drift, two executions after it began, at the end."""
     out: dict[str, Any] = {}
     with httpx.Client(base_url=f"{url}/api/v1", timeout=30.0) as http:
-        by_name = {m["name"]: m for m in http.get("/mappings").raise_for_status().json()}
         for key, name in (("distance", names.distance), ("rotation", names.rotation)):
-            m = by_name[name]
+            # by name: the list is paged (100 by default), and a 20-seed run makes hundreds
+            (m,) = http.get("/mappings", params={"name": name}).raise_for_status().json()
             mid = m["id"]
             events = []
             for kind in ("drift.detected", "drift.escalated", "drift.resolved"):

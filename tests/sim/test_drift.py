@@ -228,3 +228,16 @@ def test_no_drift_no_episode(live_server) -> None:
         assert run.service[key]["episodes"] == []
         assert [e for e in run.service[key]["events"] if e["kind"] == "drift.detected"] == []
     assert len(run.service["distance"]["references"]) == 1
+
+
+def test_the_details_are_found_among_hundreds_of_mappings(live_server) -> None:
+    """A 20-seed run makes hundreds of mappings on one service and the list is paged (100 by
+    default): the run's own mappings are read by name (an 8-seed run crashed on a KeyError)."""
+    from tests.conftest import TABLE2_DISTANCE
+
+    with httpx.Client(base_url=f"{live_server.url}/api/v1", timeout=30) as c:
+        for i in range(101):
+            c.post("/mappings", json={**TABLE2_DISTANCE, "name": f"filler {i:03d}"}
+                   ).raise_for_status()
+    run = run_drift_one("ours", 0, scenario="paper", n=2, url=live_server.url, run_tag="many")
+    assert run.service["distance"]["id"] and run.service["rotation"]["id"]
