@@ -68,3 +68,18 @@ def row_values(table: sa.Table, **values):
         values[col.name] = {str: "x", int: 1, float: 1.0, bool: False, datetime: now,
                             dict: {}}.get(kind, "x")
     return values
+
+
+def tables_after_downgrade(directory: Path, revision: str) -> dict[str, set[str]]:
+    """A fresh SQLite database migrated to head and back down to ``revision``: its tables and
+    their column names."""
+    url = f"sqlite:///{directory / 'down.sqlite3'}"
+    command.upgrade(alembic_config(url), "head")
+    command.downgrade(alembic_config(url), revision)
+    engine = sa.create_engine(url)
+    try:
+        meta = sa.MetaData()
+        meta.reflect(engine)
+        return {name: {c.name for c in t.columns} for name, t in meta.tables.items()}
+    finally:
+        engine.dispose()

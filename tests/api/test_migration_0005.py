@@ -9,7 +9,7 @@ from alembic import command
 
 from changecal.migrate import alembic_config
 from tests.conftest import BACKENDS
-from tests.migrated import migrated_database, row_values, service_on
+from tests.migrated import migrated_database, row_values, service_on, tables_after_downgrade
 
 
 @pytest.fixture(params=BACKENDS)
@@ -55,12 +55,6 @@ def test_existing_mappings_are_in_the_default_cell(database_0004, tmp_path):
 
 
 def test_it_downgrades_to_0004(tmp_path):
-    url = f"sqlite:///{tmp_path / 'down.sqlite3'}"
-    command.upgrade(alembic_config(url), "head")
-    command.downgrade(alembic_config(url), "0004")
-    engine = sa.create_engine(url)
-    meta = sa.MetaData()
-    meta.reflect(engine)
-    assert "sensors" not in meta.tables and "cell" not in meta.tables["mappings"].columns
-    assert "offsets" not in meta.tables["mapping_references"].columns
-    engine.dispose()
+    tables = tables_after_downgrade(tmp_path, "0004")
+    assert "sensors" not in tables and "cell" not in tables["mappings"]
+    assert "offsets" not in tables["mapping_references"]

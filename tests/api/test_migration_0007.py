@@ -9,7 +9,7 @@ from alembic import command
 
 from changecal.migrate import alembic_config
 from tests.conftest import BACKENDS
-from tests.migrated import migrated_database, row_values, service_on
+from tests.migrated import migrated_database, row_values, service_on, tables_after_downgrade
 
 
 @pytest.fixture(params=BACKENDS)
@@ -46,11 +46,5 @@ def test_existing_mappings_get_counts(database_0006, tmp_path):
 
 
 def test_it_downgrades_to_0006(tmp_path):
-    url = f"sqlite:///{tmp_path / 'down.sqlite3'}"
-    command.upgrade(alembic_config(url), "head")
-    command.downgrade(alembic_config(url), "0006")
-    engine = sa.create_engine(url)
-    meta = sa.MetaData()
-    meta.reflect(engine)
-    assert "signal_unit" not in meta.tables["mappings"].columns
-    engine.dispose()
+    tables = tables_after_downgrade(tmp_path, "0006")
+    assert "signal_unit" not in tables["mappings"]

@@ -10,7 +10,7 @@ from alembic import command
 
 from changecal.migrate import alembic_config
 from tests.conftest import BACKENDS
-from tests.migrated import migrated_database, row_values
+from tests.migrated import migrated_database, row_values, tables_after_downgrade
 
 MAPPING = dict(noise_band=5.0, range_lo=-240.0, range_hi=240.0, initial_slope=1.0,
                signal="sensor1", coordinate="translation_x", unit="mm", estimator="pchip",
@@ -56,13 +56,7 @@ def test_existing_rows_are_numbered_per_mapping(database_0007):
 
 
 def test_it_downgrades_to_0007(tmp_path):
-    url = f"sqlite:///{tmp_path / 'down.sqlite3'}"
-    command.upgrade(alembic_config(url), "head")
-    command.downgrade(alembic_config(url), "0007")
-    engine = sa.create_engine(url)
-    meta = sa.MetaData()
-    meta.reflect(engine)
-    assert "number" not in meta.tables["attempts"].columns
-    assert "number" not in meta.tables["loops"].columns
-    assert "attempts_started" not in meta.tables["mappings"].columns
-    engine.dispose()
+    tables = tables_after_downgrade(tmp_path, "0007")
+    assert "number" not in tables["attempts"]
+    assert "number" not in tables["loops"]
+    assert "attempts_started" not in tables["mappings"]

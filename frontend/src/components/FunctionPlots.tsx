@@ -599,15 +599,18 @@ export function SuccessPlot({
   label?: string;
 }) {
   const block = outcomes.length > DOTS_UP_TO ? Math.ceil(outcomes.length / 100) : 1;
+  // the blocks (one per execution up to DOTS_UP_TO): where each starts and its success share
+  const blocks = useMemo(() => {
+    const out: { start: number; first: number; last: number; rate: number }[] = [];
+    for (let i = 0; block > 1 && i < outcomes.length; i += block) {
+      const part = outcomes.slice(i, i + block);
+      out.push({ start: i, first: part[0].n, last: part[part.length - 1].n, rate: part.filter((o) => o.success).length / part.length });
+    }
+    return out;
+  }, [outcomes, block]);
   const data = useMemo<uPlot.AlignedData>(() => {
     const blockRate = outcomes.map(() => null as number | null);
-    if (block > 1) {
-      for (let i = 0; i < outcomes.length; i += block) {
-        const part = outcomes.slice(i, i + block);
-        const mid = Math.min(i + Math.floor(part.length / 2), outcomes.length - 1);
-        blockRate[mid] = (100 * part.filter((o) => o.success).length) / part.length;
-      }
-    }
+    for (const b of blocks) blockRate[Math.min(b.start + Math.floor(block / 2), outcomes.length - 1)] = 100 * b.rate;
     return [
       outcomes.map((o) => o.n),
       outcomes.map((o) => (block === 1 && o.success ? 100 : null)),
@@ -616,7 +619,7 @@ export function SuccessPlot({
       outcomes.map((o) => o.last20_rate * 100),
       blockRate,
     ];
-  }, [outcomes, block]);
+  }, [outcomes, blocks, block]);
   const build = (): ChartOptions => ({
     legend: { show: false },
     cursor: { drag: { x: false, y: false } },
@@ -657,10 +660,7 @@ export function SuccessPlot({
           head={block > 1 ? ["Executions", "Success"] : ["Execution", "Outcome", "Overall", "Last 20"]}
           rows={
             block > 1
-              ? Array.from({ length: Math.ceil(outcomes.length / block) }, (_, b) => {
-                  const part = outcomes.slice(b * block, (b + 1) * block);
-                  return [`${part[0].n}–${part[part.length - 1].n}`, pct(part.filter((o) => o.success).length / part.length)];
-                })
+              ? blocks.map((b) => [`${b.first}–${b.last}`, pct(b.rate)])
               : rows.map((o) => [String(o.n), o.success ? "success" : "failed", pct(o.overall_rate), pct(o.last20_rate)])
           }
           testid="success-table"
