@@ -229,3 +229,44 @@ def test_choose_lambda_takes_the_smoothest_penalty_the_noise_cannot_tell_from_th
     assert choose_lambda({r: float(c.sum()) for r, c in flat.items()}, flat, "one_se") == 0.1
     with pytest.raises(ValueError):
         choose_lambda(scores, contributions, "median")
+
+
+@PROPS
+@given(
+    st.floats(0.2, 4.0) | st.floats(-4.0, -0.2),
+    st.floats(-0.8, 0.8),
+    st.integers(6, 30),
+    st.floats(20.0, 200.0),
+    st.integers(0, 10_000),
+)
+def test_far_from_every_tuple_the_smooth_fits_error_grows_with_the_distance(a, c_frac, n, lo,
+                                                                            seed):
+    """Tuples on one side only (x in [lo, 240]): the smooth fit's nodes still span the whole
+    domain, and where no tuple lies its expected error is at least the distance error (the
+    local misses of tuples far away say nothing about it). Seed 4 of the paper's cell alarmed
+    on a 99 mm miss at x = -155 scored against an error of 19 mm, no tuple below -38."""
+    from changecal.method.estimator import EXTRAPOLATION_ERROR_GROWTH, distance_error
+
+    rng = np.random.default_rng(seed)
+    f = sensor(a, c_frac / 240.0)
+    x = rng.uniform(lo, 240.0, n)
+    fn = fit(x, f(x) + rng.normal(0.0, 0.5, n), kind="smooth", noise_sigma=0.5,
+             domain=(-240.0, 240.0))
+    if fn.kind != "smooth":
+        return
+    far = np.array([-240.0, -200.0, -120.0])
+    error = np.asarray(fn.expected_error(fn.forward(far), 0.5))
+    assert np.all(error >= distance_error(far, np.append(x, 0.0)) - 1e-9)
+    # beyond the tuples' hull (the root at 0 is its lower end) it grows like extrapolation
+    assert np.all(error >= EXTRAPOLATION_ERROR_GROWTH * np.abs(far) - 1e-9)
+    assert np.all(np.diff(error) <= 1e-9)   # the further out, the larger
+
+
+def test_distance_error_is_zero_at_a_tuple_and_grows_faster_beyond_the_hull():
+    from changecal.method.estimator import distance_error
+
+    data = np.array([0.0, 50.0, 100.0])
+    e = distance_error(np.array([0.0, 25.0, 50.0, 100.0, 150.0, -50.0]), data)
+    assert e[0] == 0.0 and e[2] == 0.0 and e[3] == 0.0
+    assert e[1] == pytest.approx(0.1 * 25.0)
+    assert e[4] == pytest.approx(0.5 * 50.0) and e[5] == pytest.approx(0.5 * 50.0)

@@ -218,12 +218,12 @@ def test_without_drift_nothing_changes_by_itself(live_server) -> None:
     assert all(t["active"] for t in tuples)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11, open: on the simulated clock seed 4 alarms at "
-                   "its 10th execution, from 3 failed grasps in a row while the function is "
-                   "still poorly known (failures' residuals are large by selection); the alarm "
-                   "changes nothing (the test above), but it should not be raised")
-def test_no_drift_no_episode(live_server) -> None:
-    run = run_drift_one("ours", 4, scenario="paper", n=30, url=live_server.url)
+@pytest.mark.parametrize("seed", [4, 0, 1, 2, 3])
+def test_no_drift_no_episode(live_server, seed: int) -> None:
+    """No alarm while the function is still poorly known. Seed 4 alarmed at its 10th
+    execution: the smooth fit's expected error far from every tuple was the local misses of
+    tuples 100 mm away (a 99 mm miss at x = -155 scored 4 sigma with no tuple below -38)."""
+    run = run_drift_one("ours", seed, scenario="paper", n=30, url=live_server.url)
     for key in ("distance", "rotation"):
         assert run.service[key]["episodes"] == []
         assert [e for e in run.service[key]["events"] if e["kind"] == "drift.detected"] == []

@@ -626,11 +626,15 @@ def _fit_smooth(
                                domain=domain)
     if spline is None:
         return None
+    # its nodes span the whole domain: far from every tuple the local misses say nothing
+    # (the fit is a guess there), so the error grows with the distance to the tuples
+    knot_error = spline.knot_error + distance_error(spline.x_knots, np.append(t.x[keep], 0.0))
+    knot_error[spline.x_knots == 0.0] = 0.0
     try:
         return FittedFunction(
             kind="smooth", x_knots=spline.x_knots, s_knots=spline.s_knots,
             increasing=interpolated.increasing, left_slope=spline.slope_left,
-            right_slope=spline.slope_right, loo_error=spline.knot_error,
+            right_slope=spline.slope_right, loo_error=knot_error,
             n_tuples=interpolated.n_tuples, initial=False, smoothing=spline.lam,
             cv_error=spline.cv_error,
         )
@@ -733,8 +737,22 @@ RATIONAL_ERROR_COVERAGE = 1.645
 RATIONAL_ERROR_PRIOR = 1.0
 #: A knot far from every tuple is uncertain even where the curve fits its tuples (the curve
 #: may be the wrong shape there): its error grows by this much per unit of distance to the
-#: nearest tuple (beyond the hull by ``EXTRAPOLATION_ERROR_GROWTH`` in total).
-RATIONAL_GAP_GROWTH = 0.1
+#: nearest tuple (beyond the hull by ``EXTRAPOLATION_ERROR_GROWTH`` in total). Used by the
+#: fits whose knots span more than their tuples (rational, smooth): :func:`distance_error`.
+GAP_ERROR_GROWTH = 0.1
+
+
+def distance_error(knot_x: np.ndarray, data_x: np.ndarray) -> np.ndarray:
+    """The error (m,) a fit's knots at ``knot_x`` (m,) carry for being far from the tuples at
+    ``data_x`` (n ≥ 1,; the reference's root among them), x units: ``GAP_ERROR_GROWTH`` × the distance to the nearest tuple,
+    plus ``EXTRAPOLATION_ERROR_GROWTH − GAP_ERROR_GROWTH`` × the distance beyond their hull
+    (so beyond it the error grows like the interpolating kinds'). 0 at a tuple."""
+    sorted_x = np.sort(np.asarray(data_x, dtype=float))
+    at = np.clip(np.searchsorted(sorted_x, knot_x), 1, max(len(sorted_x) - 1, 1))
+    nearest = np.minimum(np.abs(knot_x - sorted_x[at - 1]),
+                         np.abs(knot_x - sorted_x[np.minimum(at, len(sorted_x) - 1)]))
+    beyond = np.maximum(sorted_x[0] - knot_x, 0.0) + np.maximum(knot_x - sorted_x[-1], 0.0)
+    return GAP_ERROR_GROWTH * nearest + (EXTRAPOLATION_ERROR_GROWTH - GAP_ERROR_GROWTH) * beyond
 #: More tuples than this are pooled (sorted by x, in equal-count groups) before the curve
 #: fit and the error kernel: the weighted group means fit the same curve at a fraction of
 #: the cost.
@@ -879,13 +897,7 @@ def _fit_rational(
         kx, (k_sq,), kw = pooled(x, (loo**2,), w, RATIONAL_POOL // 10, order)
         mean_sq = float(np.sum(w * loo**2) / np.sum(w))
         local = np.sqrt(local_mean(knot_x, kx, k_sq, kw, width, RATIONAL_ERROR_PRIOR))
-        sorted_x = np.sort(kx)
-        at = np.clip(np.searchsorted(sorted_x, knot_x), 1, max(len(sorted_x) - 1, 1))
-        nearest = np.minimum(np.abs(knot_x - sorted_x[at - 1]),
-                             np.abs(knot_x - sorted_x[np.minimum(at, len(sorted_x) - 1)]))
-        beyond = np.maximum(np.min(x) - knot_x, 0.0) + np.maximum(knot_x - np.max(x), 0.0)
-        knot_error = (RATIONAL_ERROR_COVERAGE * local + RATIONAL_GAP_GROWTH * nearest
-                      + (EXTRAPOLATION_ERROR_GROWTH - RATIONAL_GAP_GROWTH) * beyond)
+        knot_error = RATIONAL_ERROR_COVERAGE * local + distance_error(knot_x, np.append(kx, 0.0))
         knot_error[knot_x == 0.0] = 0.0
         # model selection: keep the curve fit only where it predicts left-out tuples at least
         # as well as interpolation does (a saturating arcus-tangens is not a/(d+b)-shaped)
