@@ -17,7 +17,10 @@ readings.
 the steady-state rate (executions 51-100) per sensor as a share of the oracle's, and the
 *expected* share of the function learned after 50 and 100 executions (:func:`expected_share`:
 the learned function against the oracle on a grid of parts × fresh readings), which compares
-two variants with far less sampling noise than 50 grasps do.
+two variants with far less sampling noise than 50 grasps do; and the drift alarms the
+service's monitor (:mod:`changecal.method.drift`, on each learned tuple's residual against the
+function before it) raises in these runs, where nothing drifts (the paper's controller is
+monitored too, its right guesses then count as exact).
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(_ROOT / "backend"), str(_ROOT)]
-from changecal.method import estimate, fit, smooth  # noqa: E402
+from changecal.method import drift, estimate, fit, smooth  # noqa: E402
 from changecal.method.readings import combine  # noqa: E402
 from sim.gp2d12 import SensorConfig, distance_from_counts, noisy_counts  # noqa: E402
 from sim.zoo import zoo_names, zoo_sensor  # noqa: E402
@@ -66,7 +69,8 @@ def expected_share(fn, c: SensorConfig, m: int, s_ref: float, seed: int, *,  # n
 
 def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 100,
         tol: float = 10.0, lo: float = -240.0, hi: float = 240.0, step: float = 10.0,
-        expected_at: tuple[int, ...] = (50, 100)) -> tuple[np.ndarray, dict[int, float]]:
+        expected_at: tuple[int, ...] = (50, 100),
+        alarms: list[int] | None = None) -> tuple[np.ndarray, dict[int, float]]:
     rng = np.random.default_rng(seed)
     xs_true = rng.uniform(lo, hi, n)
     s_ref = _read(c, 0.0, 16, rng)
@@ -76,6 +80,7 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
     ok = np.zeros(n, bool)
     expected: dict[int, float] = {}
     fn = fit(np.zeros(0), np.zeros(0), kind="linear")
+    monitor = drift.Monitor()
     for i, x in enumerate(xs_true):
         raw = _read(c, x, m, rng)
         s = raw - s_ref
@@ -95,6 +100,12 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
             X.append(float(np.clip(held.mean() if len(held) else x, lo, hi)))
             U.append(0.0)
         S.append(s)
+        if alarms is not None:   # the service's drift monitor on the same tuples, nothing drifts
+            r = drift.residual(fn, X[-1], s, noise_band=band, lo=lo, hi=hi,
+                               informative=U[-1] == 0.0)
+            monitor, alarm = drift.monitor_step(monitor, r, i)
+            if alarm is not None:
+                alarms.append(i + 1)
         fn = fit(np.array(X), np.array(S), kind=kind if method != "paper" else "linear",
                  x_uncertainty=np.array(U), noise_sigma=sigma_comb if method != "paper" else None,
                  domain=(lo, hi))
@@ -133,7 +144,8 @@ def main() -> None:
                                   else [str(smooth.INTERVALS)])]
             for method, kind, rule, k in variants:
                 smooth.LAMBDA_RULE, smooth.INTERVALS = rule, int(k)
-                runs = [run(c, method=method, kind=kind, m=m, seed=sd)
+                alarms: list[int] = []
+                runs = [run(c, method=method, kind=kind, m=m, seed=sd, alarms=alarms)
                         for sd in range(args.seeds)]
                 res = [r for r, _ in runs]
                 share = [r[50:].mean() / max(o, 1e-9) for r, o in zip(res, oracle, strict=True)]
@@ -141,7 +153,8 @@ def main() -> None:
                 e50, e100 = (np.mean([e[k] for _, e in runs]) for k in (50, 100))
                 row.append(f"{method}/{kind}/{rule}/{k} {np.median(share):.3f} "
                            f"[{np.min(share):.2f}] s20={first20:.0f} "
-                           f"expected@50 {e50:.3f} @100 {e100:.3f}")
+                           f"expected@50 {e50:.3f} @100 {e100:.3f} "
+                           f"alarms {len(alarms)} (at {alarms[:5]})")
             print("  ".join(row), f"({time.perf_counter() - t0:.0f}s)", flush=True)
 
 
