@@ -744,9 +744,10 @@ GAP_ERROR_GROWTH = 0.1
 
 def distance_error(knot_x: np.ndarray, data_x: np.ndarray) -> np.ndarray:
     """The error (m,) a fit's knots at ``knot_x`` (m,) carry for being far from the tuples at
-    ``data_x`` (n ≥ 1,; the reference's root among them), x units: ``GAP_ERROR_GROWTH`` × the distance to the nearest tuple,
-    plus ``EXTRAPOLATION_ERROR_GROWTH − GAP_ERROR_GROWTH`` × the distance beyond their hull
-    (so beyond it the error grows like the interpolating kinds'). 0 at a tuple."""
+    ``data_x`` (n ≥ 1,; the reference's root among them), x units: ``GAP_ERROR_GROWTH`` × the
+    distance to the nearest tuple, plus ``EXTRAPOLATION_ERROR_GROWTH − GAP_ERROR_GROWTH`` × the
+    distance beyond their hull (so beyond it the error grows like the interpolating kinds').
+    0 at a tuple."""
     sorted_x = np.sort(np.asarray(data_x, dtype=float))
     at = np.clip(np.searchsorted(sorted_x, knot_x), 1, max(len(sorted_x) - 1, 1))
     nearest = np.minimum(np.abs(knot_x - sorted_x[at - 1]),
