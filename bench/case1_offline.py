@@ -69,8 +69,10 @@ def expected_share(fn, c: SensorConfig, m: int, s_ref: float, seed: int, *,  # n
 
 def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 100,
         tol: float = 10.0, lo: float = -240.0, hi: float = 240.0, step: float = 10.0,
-        expected_at: tuple[int, ...] = (50, 100),
-        alarms: list[int] | None = None) -> tuple[np.ndarray, dict[int, float]]:
+        expected_at: tuple[int, ...] = (50, 100)
+        ) -> tuple[np.ndarray, dict[int, float], list[int]]:
+    """One run: the grasps' outcomes (n,), the expected share at ``expected_at``, and the
+    executions at which the drift monitor alarmed."""
     rng = np.random.default_rng(seed)
     xs_true = rng.uniform(lo, hi, n)
     s_ref = _read(c, 0.0, 16, rng)
@@ -80,7 +82,7 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
     ok = np.zeros(n, bool)
     expected: dict[int, float] = {}
     fn = fit(np.zeros(0), np.zeros(0), kind="linear")
-    monitor = drift.Monitor()
+    monitor, alarms = drift.Monitor(), []
     for i, x in enumerate(xs_true):
         raw = _read(c, x, m, rng)
         s = raw - s_ref
@@ -100,18 +102,17 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
             X.append(float(np.clip(held.mean() if len(held) else x, lo, hi)))
             U.append(0.0)
         S.append(s)
-        if alarms is not None:   # the service's drift monitor on the same tuples, nothing drifts
-            r = drift.residual(fn, X[-1], s, noise_band=band, lo=lo, hi=hi,
-                               informative=U[-1] == 0.0)
-            monitor, alarm = drift.monitor_step(monitor, r, i)
-            if alarm is not None:
-                alarms.append(i + 1)
+        # the service's drift monitor on the same tuples (nothing drifts)
+        r = drift.residual(fn, X[-1], s, noise_band=band, lo=lo, hi=hi, informative=U[-1] == 0.0)
+        monitor, alarm = drift.monitor_step(monitor, r, i)
+        if alarm is not None:
+            alarms.append(i + 1)
         fn = fit(np.array(X), np.array(S), kind=kind if method != "paper" else "linear",
                  x_uncertainty=np.array(U), noise_sigma=sigma_comb if method != "paper" else None,
                  domain=(lo, hi))
         if i + 1 in expected_at:
             expected[i + 1] = expected_share(fn, c, m, s_ref, seed, tol=tol, lo=lo, hi=hi)
-    return ok, expected
+    return ok, expected, alarms
 
 
 def main() -> None:
@@ -144,13 +145,13 @@ def main() -> None:
                                   else [str(smooth.INTERVALS)])]
             for method, kind, rule, k in variants:
                 smooth.LAMBDA_RULE, smooth.INTERVALS = rule, int(k)
-                alarms: list[int] = []
-                runs = [run(c, method=method, kind=kind, m=m, seed=sd, alarms=alarms)
+                runs = [run(c, method=method, kind=kind, m=m, seed=sd)
                         for sd in range(args.seeds)]
-                res = [r for r, _ in runs]
+                res = [r for r, _, _ in runs]
+                alarms = [a for _, _, seed_alarms in runs for a in seed_alarms]
                 share = [r[50:].mean() / max(o, 1e-9) for r, o in zip(res, oracle, strict=True)]
                 first20 = np.median([20 - r[:20].sum() for r in res])
-                e50, e100 = (np.mean([e[k] for _, e in runs]) for k in (50, 100))
+                e50, e100 = (np.mean([e[k] for _, e, _ in runs]) for k in (50, 100))
                 row.append(f"{method}/{kind}/{rule}/{k} {np.median(share):.3f} "
                            f"[{np.min(share):.2f}] s20={first20:.0f} "
                            f"expected@50 {e50:.3f} @100 {e100:.3f} "

@@ -135,6 +135,13 @@ class SensorOps:
         return Applied(ref.id, out, float(sum(coeff[ch] * v for ch, v in out.items())))
 
     @staticmethod
+    def tracks(session: Session, mapping: m.Mapping) -> bool:
+        """Whether a channel of ``mapping``'s signal is a tracked sensor of its cell (its
+        offset is measured from reference moments)."""
+        return not terms(mapping).keys().isdisjoint(repo.sensor_offsets(session,
+                                                                         cell=mapping.cell))
+
+    @staticmethod
     def snapshot(session: Session, cell: str) -> dict[str, float]:
         """The applied offsets of the cell's sensors now (stored with a new reference)."""
         return repo.sensor_offsets(session, cell=cell)

@@ -41,7 +41,6 @@ from changecal.method import verdict as mverdict
 from changecal.method.stats import success_rates
 from changecal.models import utcnow
 from changecal.sensors import Applied, SensorOps, reference_shift
-from changecal.sensors import terms as sensor_terms
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -669,9 +668,7 @@ class CalibrationService:
         already = (current.auto_offset or 0.0) if current is not None else 0.0
         # an offset of a tracked sensor is measured by its reference moments, not guessed
         # from residuals (a shift of the position is not what they measure)
-        tracked = alarm.kind != "shift" and any(
-            repo.get_sensor(session, cell=mapping.cell, channel=ch) is not None
-            for ch in sensor_terms(mapping))
+        tracked = alarm.kind != "shift" and self.sensors.tracks(session, mapping)
         why = md.auto_re_reference(offset_s, noise_band=mapping.noise_band,
                                    motion_alters_signal=mapping.motion_alters_signal,
                                    source=source, max_bands=self.settings.drift_auto_max_bands,

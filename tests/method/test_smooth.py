@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from changecal.method import estimate, fit
+from changecal.method.estimator import EXTRAPOLATION_ERROR_GROWTH, distance_error
 from changecal.method.smooth import _window, choose_lambda, fit_smooth_spline
 
 #: Derandomised, without the example database: the same examples on every run and in CI. A
@@ -22,10 +23,15 @@ def sensor(a: float, c: float):
     return lambda x: a * np.asarray(x, float) / (1.0 + c * np.asarray(x, float))
 
 
+#: The slope ``a`` and the curvature ``c · 240`` of :func:`sensor`, rising and falling.
+SLOPES = st.floats(0.2, 4.0) | st.floats(-4.0, -0.2)
+CURVATURES = st.floats(-0.8, 0.8)
+
+
 @PROPS
 @given(
-    st.floats(0.2, 4.0) | st.floats(-4.0, -0.2),
-    st.floats(-0.8, 0.8),
+    SLOPES,
+    CURVATURES,
     st.integers(6, 40),
     st.floats(1.0, 30.0),
     st.integers(0, 10_000),
@@ -232,21 +238,13 @@ def test_choose_lambda_takes_the_smoothest_penalty_the_noise_cannot_tell_from_th
 
 
 @PROPS
-@given(
-    st.floats(0.2, 4.0) | st.floats(-4.0, -0.2),
-    st.floats(-0.8, 0.8),
-    st.integers(6, 30),
-    st.floats(20.0, 200.0),
-    st.integers(0, 10_000),
-)
+@given(SLOPES, CURVATURES, st.integers(6, 30), st.floats(20.0, 200.0), st.integers(0, 10_000))
 def test_far_from_every_tuple_the_smooth_fits_error_grows_with_the_distance(a, c_frac, n, lo,
                                                                             seed):
     """Tuples on one side only (x in [lo, 240]): the smooth fit's nodes still span the whole
     domain, and where no tuple lies its expected error is at least the distance error (the
     local misses of tuples far away say nothing about it). Seed 4 of the paper's cell alarmed
     on a 99 mm miss at x = -155 scored against an error of 19 mm, no tuple below -38."""
-    from changecal.method.estimator import EXTRAPOLATION_ERROR_GROWTH, distance_error
-
     rng = np.random.default_rng(seed)
     f = sensor(a, c_frac / 240.0)
     x = rng.uniform(lo, 240.0, n)
@@ -263,8 +261,6 @@ def test_far_from_every_tuple_the_smooth_fits_error_grows_with_the_distance(a, c
 
 
 def test_distance_error_is_zero_at_a_tuple_and_grows_faster_beyond_the_hull():
-    from changecal.method.estimator import distance_error
-
     data = np.array([0.0, 50.0, 100.0])
     e = distance_error(np.array([0.0, 25.0, 50.0, 100.0, 150.0, -50.0]), data)
     assert e[0] == 0.0 and e[2] == 0.0 and e[3] == 0.0

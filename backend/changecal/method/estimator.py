@@ -40,6 +40,12 @@ FITTED_KINDS: tuple[EstimatorKind, ...] = ("smooth", "linear", "pchip", "rationa
 #: Beyond the hull the interpolation error is assumed to grow by this much per unit of
 #: distance from the hull (a heuristic; see :meth:`FittedFunction.expected_error`).
 EXTRAPOLATION_ERROR_GROWTH = 0.5
+#: A knot far from every tuple is uncertain even where the curve fits its tuples (the curve
+#: may be the wrong shape there): its error grows by this much per unit of distance to the
+#: nearest tuple (beyond the hull by ``EXTRAPOLATION_ERROR_GROWTH`` in total). Used by the
+#: fits whose knots span more than their tuples (rational, smooth): :func:`distance_error`.
+GAP_ERROR_GROWTH = 0.1
+
 #: Tuples must satisfy |x|, |s| <= MAX_MAGNITUDE (larger values overflow squared errors).
 MAX_MAGNITUDE = 1e100
 #: Neighbouring knots closer than this fraction of the largest |x| (or |s|) are merged.
@@ -292,6 +298,20 @@ class FittedFunction:
                       + EXTRAPOLATION_ERROR_GROWTH * beyond)
             result = np.hypot(noise, interp)
         return float(result) if scalar else result
+
+
+def distance_error(knot_x: np.ndarray, data_x: np.ndarray) -> np.ndarray:
+    """The error (m,) a fit's knots at ``knot_x`` (m,) carry for being far from the tuples at
+    ``data_x`` (n ≥ 1,; the reference's root among them), x units: ``GAP_ERROR_GROWTH`` × the
+    distance to the nearest tuple, plus ``EXTRAPOLATION_ERROR_GROWTH − GAP_ERROR_GROWTH`` × the
+    distance beyond their hull (so beyond it the error grows like the interpolating kinds').
+    0 at a tuple."""
+    sorted_x = np.sort(np.asarray(data_x, dtype=float))
+    at = np.clip(np.searchsorted(sorted_x, knot_x), 1, max(len(sorted_x) - 1, 1))
+    nearest = np.minimum(np.abs(knot_x - sorted_x[at - 1]),
+                         np.abs(knot_x - sorted_x[np.minimum(at, len(sorted_x) - 1)]))
+    beyond = np.maximum(sorted_x[0] - knot_x, 0.0) + np.maximum(knot_x - sorted_x[-1], 0.0)
+    return GAP_ERROR_GROWTH * nearest + (EXTRAPOLATION_ERROR_GROWTH - GAP_ERROR_GROWTH) * beyond
 
 
 def _gap_error(x: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -629,7 +649,6 @@ def _fit_smooth(
     # its nodes span the whole domain: far from every tuple the local misses say nothing
     # (the fit is a guess there), so the error grows with the distance to the tuples
     knot_error = spline.knot_error + distance_error(spline.x_knots, np.append(t.x[keep], 0.0))
-    knot_error[spline.x_knots == 0.0] = 0.0
     try:
         return FittedFunction(
             kind="smooth", x_knots=spline.x_knots, s_knots=spline.s_knots,
@@ -735,25 +754,6 @@ RATIONAL_ERROR_BANDWIDTH = 0.1
 RATIONAL_ERROR_COVERAGE = 1.645
 #: The global RMS enters the local one with the weight of this many tuples (few tuples nearby).
 RATIONAL_ERROR_PRIOR = 1.0
-#: A knot far from every tuple is uncertain even where the curve fits its tuples (the curve
-#: may be the wrong shape there): its error grows by this much per unit of distance to the
-#: nearest tuple (beyond the hull by ``EXTRAPOLATION_ERROR_GROWTH`` in total). Used by the
-#: fits whose knots span more than their tuples (rational, smooth): :func:`distance_error`.
-GAP_ERROR_GROWTH = 0.1
-
-
-def distance_error(knot_x: np.ndarray, data_x: np.ndarray) -> np.ndarray:
-    """The error (m,) a fit's knots at ``knot_x`` (m,) carry for being far from the tuples at
-    ``data_x`` (n ≥ 1,; the reference's root among them), x units: ``GAP_ERROR_GROWTH`` × the
-    distance to the nearest tuple, plus ``EXTRAPOLATION_ERROR_GROWTH − GAP_ERROR_GROWTH`` × the
-    distance beyond their hull (so beyond it the error grows like the interpolating kinds').
-    0 at a tuple."""
-    sorted_x = np.sort(np.asarray(data_x, dtype=float))
-    at = np.clip(np.searchsorted(sorted_x, knot_x), 1, max(len(sorted_x) - 1, 1))
-    nearest = np.minimum(np.abs(knot_x - sorted_x[at - 1]),
-                         np.abs(knot_x - sorted_x[np.minimum(at, len(sorted_x) - 1)]))
-    beyond = np.maximum(sorted_x[0] - knot_x, 0.0) + np.maximum(knot_x - sorted_x[-1], 0.0)
-    return GAP_ERROR_GROWTH * nearest + (EXTRAPOLATION_ERROR_GROWTH - GAP_ERROR_GROWTH) * beyond
 #: More tuples than this are pooled (sorted by x, in equal-count groups) before the curve
 #: fit and the error kernel: the weighted group means fit the same curve at a fraction of
 #: the cost.
