@@ -13,7 +13,10 @@
 :class:`Controller` runs it on a :class:`~sim.cell.Cell` with a *brain* that answers the two
 ``getCorrection`` calls: :class:`ServiceBrain` (the ChangeCal service over HTTP, through
 :mod:`changecal.sdk`) or :class:`OracleBrain` (knows the true sensor model: the ceiling).
-:class:`CellRunner` wraps cell, controller and a thread for the live view.
+:class:`CellRunner` wraps cell, controller and a thread for the live view. The configuration
+(:class:`ControllerConfig`, :class:`MappingNames`) is :mod:`sim.controller_config`, which
+:mod:`sim.scenarios` imports too; the runner gets a scenario from a name through
+:func:`sim.scenarios.get_scenario` (or the ``scenarios`` it is given).
 
 Conventions. Distance: ``x`` is where the rod's axis crosses the pick line, relative to the
 reference (x = 0); the robot goes to ``p_est = p_ref + x_est``. Rotation: ``x`` is the rod's
@@ -31,7 +34,7 @@ import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime, timedelta
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +42,9 @@ from changecal.method import readings as mr
 from changecal.sdk import ChangeCal, ChangeCalError, LoopResult
 
 from .cell import Cell, CellStopped, SimClock
+from .controller_config import DEFAULT_CONTROLLER, PAPER_CONTROLLER, ControllerConfig, MappingNames
 from .gp2d12 import distance_from_counts
+from .scenarios import Scenario, get_scenario
 
 __all__ = [
     "MappingNames",
@@ -55,108 +60,8 @@ __all__ = [
     "combined",
 ]
 
-Aggregate = Literal["mean", "median", "trimmed"]
-
-
-@dataclass(frozen=True)
-class MappingNames:
-    """The two mappings' names and the cell they are in (whose sensors they read: a tracked
-    sensor offset applies to the mappings of its cell only)."""
-
-    distance: str = "Distance"
-    rotation: str = "Rotation"
-    cell: str = field(default="default", compare=False)
-
-    @classmethod
-    def tagged(cls, tag: str) -> MappingNames:
-        """``Distance/<tag>``, ``Rotation/<tag>`` (e.g. one pair per configuration and seed), in
-        the cell ``cell-<tag>`` (with ``-`` for ``/``): every simulated cell its own."""
-        if not tag:
-            return cls()
-        return cls(f"Distance/{tag}", f"Rotation/{tag}", "cell-" + tag.replace("/", "-"))
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """How the integrator set the cell up. The defaults are the paper's Table 2 and program.
-
-    - ``estimator``, ``initial_slope``: the mappings' estimator (``linear`` is the paper's)
-      and initial straight line (1 count per mm / per degree: the "bisecting line").
-    - ``distance_noise_band``: Table 2's 5.0 counts; ``None`` derives it at setup from the
-      reference readings: ``noise_band_sigmas`` × the standard deviation of one aggregated
-      reading (never below one count). ``rotation_noise_band``: Table 2's 10.0.
-    - ``readings``: sensor readings per estimate, ``reading_interval_s`` apart (50 ms: longer
-      than the GP2D12's measuring cycle of 38.3 ± 9.6 ms, so each is a fresh measurement).
-      The controller sends them all; the service combines them
-      (:func:`changecal.method.readings.combine`: the mean without the extremes) and
-      measures the noise from their spread, and the oracle combines the same readings with
-      the same function. ``aggregate`` only sets how the noise band is derived (below).
-    - ``reference_readings``: readings sent when recording the reference (the service
-      combines them the same way and measures the sensor noise there).
-    - ``distance_tolerance`` (mm; ``None``: the cell's grasp tolerance) and
-      ``rotation_tolerance`` (deg, 2): the mappings' task tolerance, set at setup.
-    - ``guidance``: after a failed grasp, ``search`` (the paper) or ``manual`` (a person guides
-      the robot and confirms in the browser; the controller polls).
-    - ``search_*``: the search: step, pattern (``outward`` from the failed estimate, or
-      ``sweep``) and what is reported: the ``first`` probe that held (the paper's
-      ``update(Distance, HERE)``) or the ``center`` of the probes that hold.
-    - ``max_loops``: corrective loops started before the controller gives up aligning a rod
-      (a loop that gave up is undone, turning the rod back, and followed by a fresh one).
-    - ``drift_policy``: the mappings' drift policy (``none``: the paper, every tuple counts
-      alike and a detected drift is only reported; ``auto``: re-reference an offset, then let
-      newer tuples outweigh older ones; ``window``, ``forgetting``). Set when the mappings are
-      created; an existing mapping keeps its own.
-    - ``track_offsets``: reference moments posted for sensor 1's offset tracking. While the
-      Rotation loop holds the rod at ``p_ref``, sensor 1 looks at it from the reference
-      distance, up to the rod's own offset in the cup: ``known_pose`` posts those readings
-      when that offset is known independently of the Distance estimate (after a search: the
-      centre of the probes that held, ± half a search step; after manual guidance: the hand's
-      own error), ``every_cycle`` after a right guess too (± the grasp tolerance), ``never``
-      not at all (the paper). After a right guess the cup's offset *is* the estimate's error,
-      which the tracked offset itself shaped: such a reading confirms the offset applied, it
-      does not measure it.
-    """
-
-    estimator: str = "linear"
-    initial_slope: float = 1.0
-    distance_noise_band: float | None = 5.0
-    rotation_noise_band: float = 10.0
-    noise_band_sigmas: float = 3.0
-    readings: int = 1
-    aggregate: Aggregate = "median"
-    reading_interval_s: float = 0.05
-    reference_readings: int = 16
-    guidance: Literal["search", "manual"] = "search"
-    search_step_mm: float = 10.0
-    search_pattern: Literal["outward", "sweep"] = "outward"
-    search_report: Literal["first", "center"] = "first"
-    max_loop_steps: int = 20
-    max_loops: int = 2
-    manual_timeout_s: float | None = 600.0
-    poll_s: float = 0.1
-    drift_policy: Literal["none", "window", "forgetting", "auto"] = "none"
-    distance_tolerance: float | None = None
-    rotation_tolerance: float = 2.0
-    track_offsets: Literal["never", "known_pose", "every_cycle"] = "never"
-    operator: Literal["none", "applies_sensor_offsets"] = "none"
-
-
-#: The paper's program and Table 2: linear interpolation, one reading, first probe reported,
-#: no drift policy (every tuple counts alike; a detected drift is only reported).
-PAPER_CONTROLLER = ControllerConfig()
-#: Our defaults: the ``auto`` estimator (the service's default: chosen by cross-validated
-#: error, right guesses learned as intervals); nine readings per estimate
-#: (0.45 s), trimmed mean; a robust reference;
-#: the Distance noise band from the measured noise (3 σ of the combined reading, ≈ 1.5 counts
-#: instead of Table 2's 5.0, which is 3 σ of a single reading); the search reports the centre
-#: of the probes that held. The Rotation noise band stays Table 2's 10.0. Drift policy
-#: ``auto`` (the service's default for new mappings); sensor 1's offset tracked from the
-#: reference moments with a known pose.
-DEFAULT_CONTROLLER = ControllerConfig(estimator="auto", readings=9, aggregate="trimmed",
-                                      distance_noise_band=None,
-                                      search_report="center", drift_policy="auto",
-                                      track_offsets="known_pose",
-                                      operator="applies_sensor_offsets")
+#: The paper's mapping names, ``Distance`` and ``Rotation`` in the cell ``default``.
+PAPER_NAMES = MappingNames()
 
 
 @dataclass
@@ -204,7 +109,7 @@ class ServiceBrain:
     """The ChangeCal service, through the SDK: creates the Table 2 mappings, records the
     references, answers attempts and corrective loops."""
 
-    def __init__(self, client: ChangeCal, names: MappingNames = MappingNames(), *,
+    def __init__(self, client: ChangeCal, names: MappingNames = PAPER_NAMES, *,
                  clock_epoch: datetime | None = None) -> None:
         """``clock_epoch``: the wall time of the cell's t = 0. Given, reference moments carry
         ``measured_at = clock_epoch + t`` (the cell's simulated clock), so that the service's
@@ -751,15 +656,17 @@ class CellRunner:
       ``Distance/<tag>`` for the others), prefixed by ``tag_prefix`` if given.
     - Manual guidance (scenario ``manual``): the controller waits until a person confirms in
       the browser; ``person_delay_s`` (seconds) lets a simulated person confirm instead.
+    - ``scenarios``: how a scenario's name (the constructor's, :meth:`set_scenario`'s) becomes
+      a :class:`~sim.scenarios.Scenario` (:func:`sim.scenarios.get_scenario`, the named ones;
+      e.g. ``sim.scenarios.zoo_scenario`` for the zoo's cell variations).
     - A failure stops the thread; ``runner.error`` holds the traceback.
     """
 
     def __init__(self, url: str, scenario: str = "paper", *, realtime: bool = True,
                  speed: float = 1.0, continuous: bool = False, seed: int | None = None,
                  controller: ControllerConfig | None = None, token: str | None = None,
-                 tag_prefix: str = "", person_delay_s: float | None = None) -> None:
-        from .scenarios import get_scenario
-
+                 tag_prefix: str = "", person_delay_s: float | None = None,
+                 scenarios: Callable[[str], Scenario] = get_scenario) -> None:
         self.url = url
         self.token = token
         self.client = ChangeCal(url, token=token)
@@ -777,9 +684,10 @@ class CellRunner:
         self._stopping = False
         self._pending_scenario: str | None = None
         self.error: str | None = None
-        self._build(get_scenario(scenario))
+        self._scenarios = scenarios
+        self._build(scenarios(scenario))
 
-    def _build(self, scenario: Any) -> None:
+    def _build(self, scenario: Scenario) -> None:
         cfg = self._controller_override or scenario.controller
         names = MappingNames.tagged("/".join(t for t in (self.tag_prefix, scenario.tag) if t))
         seed = self.seed
@@ -827,9 +735,7 @@ class CellRunner:
 
     def set_scenario(self, name: str) -> None:
         """Switch scenario (and mappings) before the next execution."""
-        from .scenarios import get_scenario
-
-        get_scenario(name)  # fail now for an unknown name
+        self._scenarios(name)  # fail now for an unknown name
         with self._lock:
             self._pending_scenario = name
         self._wake.set()
@@ -878,11 +784,9 @@ class CellRunner:
     def _take(self) -> bool:
         with self._lock:
             if self._pending_scenario is not None:
-                from .scenarios import get_scenario
-
                 name, self._pending_scenario = self._pending_scenario, None
                 t = self._clock.t
-                self._build(get_scenario(name))
+                self._build(self._scenarios(name))
                 self.cell._emit("scenario", name=name, t=t)
             if self.continuous:
                 return True

@@ -59,7 +59,17 @@ import numpy as np
 
 from .cell import CellConfig
 from .controller import ExecutionRecord, MappingNames
-from .results import ROLL, WINDOW, clean, executions_until_recovery, json_default, seed_stat, window_rate
+from .results import (
+    ROLL,
+    WINDOW,
+    clean,
+    executions_until_recovery,
+    json_default,
+    rolling_rate,
+    seed_stat,
+    window_rate,
+)
+from .runs import CONFIGS, Progress, run_one, service_for
 from .scenarios import Scenario, get_scenario
 
 __all__ = [
@@ -123,15 +133,6 @@ def begin_index(t_start: np.ndarray | list[float], t_begin: float) -> int | None
 
 
 # ----------------------------------------------------------------------------- pure metrics
-
-
-def rolling_rate(success: np.ndarray | list[bool], window: int = ROLL) -> np.ndarray:
-    """The trailing rate over the last ``window`` executions (fewer at the start)."""
-    s = np.asarray(success, dtype=float)
-    c = np.concatenate([[0.0], np.cumsum(s)])
-    k = np.arange(1, len(s) + 1)
-    lo = np.maximum(k - window, 0)
-    return (c[k] - c[lo]) / (k - lo)
 
 
 def execution_of(event_at: list[float], record_at: list[float]) -> list[int | None]:
@@ -230,8 +231,6 @@ def run_drift_one(config: str, seed: int, *, scenario: str | Scenario, n: int,
                   url: str | None, run_tag: str = "", progress: Any = None) -> DriftRun:
     """One configuration, one seed, one scenario (a name, or a :class:`Scenario`: tests move
     the step earlier this way); then the service's view of it."""
-    from .experiment import CONFIGS, run_one
-
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     r = run_one(CONFIGS[config], seed, n=n, url=url, scenario=sc, progress=progress,
                 checkpoints=(), run_tag=run_tag)
@@ -246,8 +245,6 @@ def run_drift_one(config: str, seed: int, *, scenario: str | Scenario, n: int,
 
 def run_drift(*, scenarios: list[str], configs: list[str], seeds: list[int], n: int, url: str,
               jobs: int = 2, quiet: bool = False, run_tag: str = "") -> list[DriftRun]:
-    from .experiment import Progress
-
     items = [(sc, c, s) for sc in scenarios for s in seeds for c in configs]
     bar = None if quiet else Progress(len(items) * n)
 
@@ -381,8 +378,6 @@ def _fmt(v: float, kind: str, n: int) -> str:
 
 
 def format_drift_tables(summary: dict[str, Any]) -> str:
-    from .experiment import CONFIGS
-
     blocks = []
     for sc, s in summary.items():
         configs = list(s["configs"])
@@ -451,8 +446,6 @@ def drift_targets(summary: dict[str, Any]) -> list[tuple[str, bool | None, str]]
 
 def drift_main(args: Any) -> int:
     """The ``--drift`` mode of :func:`sim.experiment.main` (``args`` from its parser)."""
-    from .experiment import service_for
-
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     n = args.executions
     scenarios = list(DRIFT_SCENARIOS)

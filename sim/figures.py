@@ -24,6 +24,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .cell import Cell  # noqa: E402
+from .results import ROLL, rolling_rate, running_rates  # noqa: E402
+from .runs import CONFIGS  # noqa: E402
 from .scenarios import get_scenario  # noqa: E402
 
 COLORS = {"paper": "tab:orange", "ours": "tab:blue", "oracle": "tab:green",
@@ -31,15 +33,7 @@ COLORS = {"paper": "tab:orange", "ours": "tab:blue", "oracle": "tab:green",
 
 
 def _label(name: str) -> str:
-    from .experiment import CONFIGS
-
     return CONFIGS[name].label if name in CONFIGS else name
-
-
-def _rates(success: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from .experiment import running_rates
-
-    return running_rates(success)
 
 
 def functions_figure(runs: list[Any], out: Path, *, scenario: str, seed: int) -> dict[str, Any]:
@@ -108,10 +102,10 @@ def success_figure(runs: list[Any], out: Path, *, key: str, seed: int, n: int,
     for ax, cfg in zip(axes[:, 0], configs, strict=True):
         mine = [r for r in runs if r.config == cfg]
         succ = np.array([[getattr(rec, key) for rec in r.records] for r in mine], dtype=float)
-        lasts = np.array([_rates(s)[1] for s in succ])
+        lasts = np.array([running_rates(s)[1] for s in succ])
         shown = next((r for r in mine if r.seed == seed), mine[0])
         s = np.array([getattr(rec, key) for rec in shown.records], dtype=float)
-        overall, last = _rates(s)
+        overall, last = running_rates(s)
         ex = np.arange(1, len(s) + 1)
         ax.fill_between(ex, lasts.min(axis=0), lasts.max(axis=0), color="tab:blue", alpha=0.12,
                         lw=0, label=f"last 20, range over {len(mine)} seeds")
@@ -152,7 +146,7 @@ def comparison_figure(runs: list[Any], out: Path, *, n: int) -> dict[str, Any]:
         data[key] = {}
         for cfg in configs:
             mine = [r for r in runs if r.config == cfg]
-            lasts = np.array([_rates(np.array([getattr(x, key) for x in r.records], float))[1]
+            lasts = np.array([running_rates(np.array([getattr(x, key) for x in r.records], float))[1]
                               for r in mine])
             med = np.median(lasts, axis=0)
             ex = np.arange(1, lasts.shape[1] + 1)
@@ -298,8 +292,6 @@ def drift_rate_figure(runs: list[Any], out: Path, *, scenarios: list[str],
                       before: int = 30, after: int = 40) -> dict[str, Any]:
     """Rolling grasp rate (last 10) against executions since the drift began (0, marked),
     median over seeds with the range of paper and ours shaded, per scenario."""
-    from .drift_experiment import ROLL, rolling_rate
-
     fig, axes = plt.subplots(len(scenarios), 1, figsize=(10, 2.7 * len(scenarios) + 0.5),
                              squeeze=False, sharex=True)
     data: dict[str, Any] = {}

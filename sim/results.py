@@ -1,6 +1,7 @@
-"""What the experiments share about their results: statistics over seeds, success-rate
-windows and JSON without NaN. Imported by :mod:`sim.experiment`, :mod:`sim.drift_experiment`
-and :mod:`sim.zoo_experiment`, which import none of each other's private helpers."""
+"""What the experiments share about their results: statistics over seeds, success rates
+(running, rolling, over a window, the recovery after an event) and JSON without NaN.
+Imported by :mod:`sim.experiment`, :mod:`sim.drift_experiment`, :mod:`sim.zoo_experiment` and
+:mod:`sim.figures`; it imports none of them (pure functions of numbers)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ROLL", "WINDOW", "clean", "executions_until_recovery", "json_default", "seed_stat",
-           "window_rate"]
+__all__ = ["ROLL", "WINDOW", "clean", "executions_until_recovery", "json_default", "rolling_rate",
+           "running_rates", "seed_stat", "window_rate"]
 
 WINDOW = 20  # executions a rate after an event is taken over
 ROLL = 10    # the rolling window of a recovery
@@ -51,6 +52,26 @@ def executions_until_recovery(success: np.ndarray | list[bool], start: int | Non
         if s[start + k:start + k + window].mean() >= threshold - 1e-12:
             return k
     return None
+
+
+def running_rates(success: np.ndarray, window: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Running overall rate and rate over the last ``window`` (fewer at the start)."""
+    s = np.asarray(success, dtype=float)
+    k = np.arange(1, len(s) + 1)
+    c = np.cumsum(s)
+    overall = c / k
+    lagged = np.concatenate([np.zeros(window), c])[: len(s)]
+    last = (c - lagged) / np.minimum(k, window)
+    return overall, last
+
+
+def rolling_rate(success: np.ndarray | list[bool], window: int = ROLL) -> np.ndarray:
+    """The trailing rate over the last ``window`` executions (fewer at the start)."""
+    s = np.asarray(success, dtype=float)
+    c = np.concatenate([[0.0], np.cumsum(s)])
+    k = np.arange(1, len(s) + 1)
+    lo = np.maximum(k - window, 0)
+    return (c[k] - c[lo]) / (k - lo)
 
 
 def clean(o: Any) -> Any:

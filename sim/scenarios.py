@@ -36,7 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from .cell import BracketShift, CellConfig
-from .controller import DEFAULT_CONTROLLER, ControllerConfig, MappingNames
+from .controller_config import DEFAULT_CONTROLLER, ControllerConfig, MappingNames
 from .gp2d12 import GP2D12_CONFIG, GP2Y0A21_CONFIG, Drift
 from .zoo import ZOO, zoo_cell
 

@@ -52,8 +52,8 @@ import numpy as np
 from changecal.sdk import ChangeCal
 
 from .controller import DEFAULT_CONTROLLER, PAPER_CONTROLLER, ExecutionRecord, MappingNames
-from .experiment import Configuration, Progress, command_line, run_one, service_for
 from .results import clean, executions_until_recovery, seed_stat, window_rate
+from .runs import Configuration, Progress, command_line, run_one, service_for
 from .scenarios import zoo_scenario
 from .zoo import ZOO, zoo_names
 
