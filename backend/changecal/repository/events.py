@@ -1,0 +1,66 @@
+"""The event log and the idempotency records."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import delete, func, select
+from sqlalchemy.orm import Session
+
+from changecal import models as m
+
+
+def add_event(
+    session: Session,
+    *,
+    at: datetime,
+    actor: str,
+    kind: str,
+    mapping_id: int | None,
+    subject: str,
+    subject_id: int | None,
+    data: dict[str, Any],
+) -> m.Event:
+    ev = m.Event(at=at, actor=actor, kind=kind, mapping_id=mapping_id, subject=subject,
+                 subject_id=subject_id, data=data)
+    session.add(ev)
+    return ev
+
+
+def list_events(
+    session: Session,
+    *,
+    mapping_id: int | None,
+    after_id: int = 0,
+    kind: str | None = None,
+    limit: int,
+    newest_first: bool = False,
+    tokens: bool = False,
+) -> Sequence[m.Event]:
+    stmt = select(m.Event).where(m.Event.id > after_id)
+    if not tokens:
+        stmt = stmt.where(m.Event.subject != "token")
+    if mapping_id is not None:
+        stmt = stmt.where(m.Event.mapping_id == mapping_id)
+    if kind is not None:
+        stmt = stmt.where(m.Event.kind == kind)
+    order = m.Event.id.desc() if newest_first else m.Event.id
+    return session.scalars(stmt.order_by(order).limit(limit)).all()
+
+
+def last_event_id(session: Session) -> int:
+    return session.scalar(select(func.max(m.Event.id))) or 0
+
+
+def get_idempotency(session: Session, *, actor: str, key: str) -> m.IdempotencyRecord | None:
+    return session.scalars(
+        select(m.IdempotencyRecord).where(
+            m.IdempotencyRecord.actor == actor, m.IdempotencyRecord.key == key
+        )
+    ).one_or_none()
+
+
+def delete_idempotency_before(session: Session, *, before: datetime) -> None:
+    session.execute(delete(m.IdempotencyRecord).where(m.IdempotencyRecord.created_at < before))

@@ -1,0 +1,145 @@
+"""Mappings and their references: look-ups, lists, names in use, the revision, the
+configuration as of a time, and the per-mapping counts a list of mappings shows."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from changecal import models as m
+from changecal.errors import Gone, NotFound
+
+
+def get_mapping(
+    session: Session, *, mapping_id: int, for_update: bool = False, include_deleted: bool = False
+) -> m.Mapping:
+    stmt = select(m.Mapping).where(m.Mapping.id == mapping_id)
+    if not include_deleted:
+        stmt = stmt.where(m.Mapping.deleted_at.is_(None))
+    if for_update:
+        stmt = stmt.with_for_update()
+    row = session.scalars(stmt).one_or_none()
+    if row is None:
+        deleted_at = None if include_deleted else session.scalar(
+            select(m.Mapping.deleted_at).where(m.Mapping.id == mapping_id))
+        if deleted_at is not None:
+            at = deleted_at.replace(tzinfo=UTC) if deleted_at.tzinfo is None else deleted_at
+            raise Gone(f"mapping {mapping_id} was deleted at {at.isoformat()}; its history "
+                       "stays readable (tuples, loops, attempts, events)", field="mapping_id",
+                       extra={"deleted_at": at.isoformat()})
+        raise NotFound(f"mapping {mapping_id} does not exist", field="mapping_id")
+    return row
+
+
+def next_number(session: Session, *, mapping_id: int, kind: str) -> int:
+    """The next attempt's (``kind="attempt"``) or corrective loop's (``"loop"``) number within
+    the mapping: 1, 2, … One UPDATE of the mapping's row, which holds its lock to the end of the
+    transaction, so two starts at once never get the same number."""
+    counter = {"attempt": m.Mapping.attempts_started, "loop": m.Mapping.loops_started}[kind]
+    return session.execute(
+        update(m.Mapping).where(m.Mapping.id == mapping_id)
+        .values({counter: counter + 1}).returning(counter)
+        .execution_options(synchronize_session=False)).scalar_one()
+
+
+def list_mappings(session: Session, *, include_deleted: bool = False, name: str | None = None,
+                  cell: str | None = None, limit: int | None = None,
+                  offset: int = 0) -> Sequence[m.Mapping]:
+    """Mappings by id; ``name`` and ``cell`` match exactly (as stored)."""
+    stmt = select(m.Mapping).order_by(m.Mapping.id)
+    if not include_deleted:
+        stmt = stmt.where(m.Mapping.deleted_at.is_(None))
+    if name is not None:
+        stmt = stmt.where(m.Mapping.name == name)
+    if cell is not None:
+        stmt = stmt.where(m.Mapping.cell == cell)
+    return session.scalars(stmt.limit(limit).offset(offset)).all()
+
+
+def mapping_names(session: Session, *, except_id: int | None = None
+                  ) -> tuple[list[str], list[str], list[str]]:
+    """The names, cells and task frames in use by mappings that are not deleted (``except_id``
+    left out), and the cells of tracked sensors: what a new name must not look like."""
+    stmt = select(m.Mapping.name, m.Mapping.cell, m.Mapping.task_frame).where(
+        m.Mapping.deleted_at.is_(None))
+    if except_id is not None:
+        stmt = stmt.where(m.Mapping.id != except_id)
+    rows = session.execute(stmt).all()
+    cells = {r.cell for r in rows} | set(session.scalars(select(m.Sensor.cell).distinct()))
+    return ([r.name for r in rows], sorted(cells), sorted({r.task_frame for r in rows}))
+
+
+def mapping_name_taken(session: Session, *, name: str, except_id: int | None = None) -> bool:
+    stmt = select(m.Mapping.id).where(m.Mapping.name == name, m.Mapping.deleted_at.is_(None))
+    if except_id is not None:
+        stmt = stmt.where(m.Mapping.id != except_id)
+    return session.scalars(stmt).first() is not None
+
+
+def bump_revision(session: Session, *, mapping: m.Mapping, at: datetime) -> None:
+    """Mark the mapping changed: the cached fitted function of every process goes stale."""
+    session.execute(
+        update(m.Mapping)
+        .where(m.Mapping.id == mapping.id)
+        .values(revision=m.Mapping.revision + 1, updated_at=at)
+    )
+    session.refresh(mapping, ["revision", "updated_at"])
+
+
+def config_at(session: Session, *, mapping_id: int, at: datetime) -> dict[str, Any] | None:
+    return session.scalars(
+        select(m.MappingVersion.config)
+        .where(m.MappingVersion.mapping_id == mapping_id, m.MappingVersion.at <= at)
+        .order_by(m.MappingVersion.at.desc(), m.MappingVersion.id.desc())
+        .limit(1)
+    ).first()
+
+
+def count_active_tuples(session: Session, *, mapping_ids: Sequence[int]) -> dict[int, int]:
+    rows = session.execute(
+        select(m.CalibrationTuple.mapping_id, func.count())
+        .where(m.CalibrationTuple.mapping_id.in_(mapping_ids), m.CalibrationTuple.active.is_(True))
+        .group_by(m.CalibrationTuple.mapping_id)
+    ).all()
+    return {r[0]: r[1] for r in rows}
+
+
+def count_pending_steps(session: Session, *, mapping_ids: Sequence[int]) -> dict[int, int]:
+    rows = session.execute(
+        select(m.GuidanceStep.mapping_id, func.count())
+        .where(m.GuidanceStep.mapping_id.in_(mapping_ids), m.GuidanceStep.status == "pending")
+        .group_by(m.GuidanceStep.mapping_id)
+    ).all()
+    return {r[0]: r[1] for r in rows}
+
+
+def get_reference(session: Session, *, reference_id: int) -> m.Reference | None:
+    return session.get(m.Reference, reference_id)
+
+
+def list_references(session: Session, *, mapping_id: int, limit: int | None = None,
+                    offset: int = 0) -> Sequence[m.Reference]:
+    return session.scalars(
+        select(m.Reference).where(m.Reference.mapping_id == mapping_id).order_by(m.Reference.id)
+        .limit(limit).offset(offset)
+    ).all()
+
+
+def newest_references(session: Session, *, mapping_id: int, limit: int = 50
+                      ) -> Sequence[m.Reference]:
+    return session.scalars(
+        select(m.Reference).where(m.Reference.mapping_id == mapping_id)
+        .order_by(m.Reference.id.desc()).limit(limit)
+    ).all()
+
+
+def mappings_in_cell(session: Session, *, cell: str) -> Sequence[m.Mapping]:
+    """The cell's mappings (not deleted), by id."""
+    return session.scalars(
+        select(m.Mapping).where(m.Mapping.cell == cell, m.Mapping.deleted_at.is_(None))
+        .order_by(m.Mapping.id)
+    ).all()
