@@ -52,6 +52,7 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_method.py
 	$(BIN)/python bench/bench_api.py
+	$(BIN)/python bench/bench_routes.py
 	$(BIN)/python bench/soak.py
 
 fuzz: $(STAMP)

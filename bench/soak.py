@@ -196,7 +196,8 @@ def soak(url: str, pid: int, controllers: int, duration: float) -> dict:
         t.join(60)
     elapsed = time.monotonic() - t0
     memory.append((round(elapsed, 1), round(rss_mb(pid), 1)))
-    total = sum(len(v) for v in rec.lat.values())
+    every = [x for v in rec.lat.values() for x in v]
+    total = len(every)
     warm = [m for t, m in memory if t >= duration / 3]
     return {
         "controllers": controllers, "duration_s": round(elapsed, 1),
@@ -206,6 +207,8 @@ def soak(url: str, pid: int, controllers: int, duration: float) -> dict:
         "endpoints": {k: {"n": len(v), "p50_ms": round(pct(v, 0.5) * 1000, 1),
                           "p99_ms": round(pct(v, 0.99) * 1000, 1)}
                       for k, v in sorted(rec.lat.items())},
+        "all": {"n": total, "p50_ms": round(pct(every, 0.5) * 1000, 1),
+                "p99_ms": round(pct(every, 0.99) * 1000, 1)},
         "rss_mb": memory,
         "rss_growth_once_warm_mb": round(max(warm) - min(warm), 1) if warm else None,
     }
@@ -315,8 +318,16 @@ def main() -> int:
                             "soak": soak(url, proc.pid, args.controllers, args.duration)}
             s = result["soak"]
             print(f"  {s['requests']} requests, {s['throughput_rps']} req/s, "
-                  f"errors {sum(s['errors'].values())}, RSS {s['rss_mb'][0][1]} -> "
+                  f"{s['cycles']} controller cycles, RSS {s['rss_mb'][0][1]} -> "
                   f"{s['rss_mb'][-1][1]} MB (growth once warm {s['rss_growth_once_warm_mb']} MB)")
+            n_err = sum(s["errors"].values())
+            print(f"  errors: {n_err}" + (" (" + ", ".join(
+                f"{k} x{v}" for k, v in sorted(s["errors"].items())) + ")" if n_err else ""))
+            for sample in s["error_samples"]:
+                print(f"    e.g. {sample}")
+            a = s["all"]
+            print(f"    {'all requests':<32} n={a['n']:>6}  p50 {a['p50_ms']:>7} ms  "
+                  f"p99 {a['p99_ms']:>7} ms")
             for k, v in s["endpoints"].items():
                 print(f"    {k:<32} n={v['n']:>6}  p50 {v['p50_ms']:>7} ms  p99 {v['p99_ms']:>7} ms")
             if not args.skip_growth:
