@@ -11,262 +11,59 @@ from __future__ import annotations
 import hashlib
 import math
 import secrets
-import threading
-from collections import OrderedDict
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
-from contextvars import ContextVar
-from dataclasses import dataclass, replace
-from datetime import UTC, datetime, timedelta
-from functools import lru_cache
-from typing import Any, TypeVar
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from datetime import datetime, timedelta
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel
-from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
-from sqlalchemy.orm.exc import StaleDataError
 
 from changecal import method, names
 from changecal import models as m
 from changecal import repository as repo
 from changecal import schemas as sc
 from changecal.config import Settings
-from changecal.db import Database, WriterQueueTimeout
-from changecal.errors import Conflict, Invalid, NotFound, Unavailable
+from changecal.db import Database
+from changecal.errors import Conflict, Invalid, NotFound
 from changecal.events import Notifier
 from changecal.method import drift as md
 from changecal.method import readings as mr
 from changecal.method import verdict as mverdict
 from changecal.method.stats import success_rates
 from changecal.models import utcnow
-from changecal.sensors import Applied, SensorOps, reference_shift
+from changecal.service.caches import Fits, FunctionCache, TupleColumnsCache
+from changecal.service.common import (
+    CONFIG_FIELDS,
+    Seen,
+    band_warning,
+    combine,
+    config_of,
+    expression,
+    finite,
+    fit,
+    fit_noise_sigma,
+    fmt,
+    learn_noise,
+    noise_sigma,
+    readings_advice,
+    require_case,
+    require_reference,
+    signal_of,
+)
+from changecal.service.episodes import episode_action, episode_public, since_at, watch_from_now
+from changecal.service.learning import add_tuple, relearn, retire
+from changecal.service.offsets import Applied, applied_offsets, reference_shift, snapshot, tracks
+from changecal.service.sensor_effects import SensorEffects
+from changecal.service.sensors import Sensors
+from changecal.service.uow import IdempotencyKey, UnitOfWork
 
-T = TypeVar("T", bound=BaseModel)
-
-CONFIG_FIELDS = tuple(sc.MappingBase.model_fields)
-#: The transaction of ``CalibrationService.transaction`` (its service, session and time), while
-#: one runs in this thread: every write made inside joins it.
-_TRANSACTION: ContextVar[tuple[int, Session, datetime] | None] = ContextVar("_TRANSACTION",
-                                                                            default=None)
-FIT_FIELDS = ("estimator", "initial_slope")
-
-
-@dataclass(frozen=True)
-class IdempotencyKey:
-    """The ``Idempotency-Key`` of a POST and a fingerprint of the request it came with."""
-
-    key: str
-    fingerprint: str
-
-    @classmethod
-    def of(cls, key: str, method_: str, path: str, body: bytes) -> IdempotencyKey:
-        digest = hashlib.sha256(b"\0".join([method_.encode(), path.encode(), body])).hexdigest()
-        return cls(key=key, fingerprint=digest)
-
-
-class FunctionCache:
-    """The newest fitted change function of each mapping; thread-safe, least recently used
-    mapping out.
-
-    Keys are (mapping id, revision). The revision lives in the database and is bumped in the
-    same transaction as every change to a mapping or its tuples, so an entry can never be
-    stale, in this process or another. Only the newest revision of a mapping is kept: an older
-    one is never asked for again once a newer one was (a fit holds every knot, so keeping 256
-    revisions of a mapping with thousands of tuples was hundreds of MB). Requests that miss at
-    the same moment wait for one fit instead of each fitting.
-    """
-
-    def __init__(self, size: int) -> None:
-        self._size = size
-        self._items: OrderedDict[int, tuple[Any, method.FittedFunction]] = OrderedDict()
-        self._lock = threading.Lock()
-        self._building: dict[tuple[int, Any], threading.Lock] = {}
-        self.hits = 0
-        self.misses = 0
-
-    def __len__(self) -> int:
-        return len(self._items)
-
-    def _lookup(self, key: tuple[int, Any]) -> method.FittedFunction | None:
-        entry = self._items.get(key[0])
-        if entry is not None and entry[0] == key[1]:
-            self._items.move_to_end(key[0])
-            self.hits += 1
-            return entry[1]
-        return None
-
-    def get(
-        self, key: tuple[int, Any], build: Callable[[], method.FittedFunction]
-    ) -> method.FittedFunction:
-        """``key`` is (mapping id, version): a revision, or any ordered value."""
-        with self._lock:
-            fn = self._lookup(key)
-            if fn is not None:
-                return fn
-            building = self._building.setdefault(key, threading.Lock())
-        with building:
-            with self._lock:
-                fn = self._lookup(key)
-                if fn is not None:
-                    return fn
-            try:
-                fn = build()
-            finally:
-                with self._lock:
-                    self._building.pop(key, None)
-            with self._lock:
-                self.misses += 1
-                mapping_id, revision = key
-                current = self._items.get(mapping_id)
-                if current is None or current[0] <= revision:
-                    self._items[mapping_id] = (revision, fn)
-                    self._items.move_to_end(mapping_id)
-                while len(self._items) > self._size:
-                    self._items.popitem(last=False)
-        return fn
-
-
-@lru_cache(maxsize=1024)
-def _expression(text: str) -> method.SignalExpression:
-    """Parsed signal expressions (validated when stored, parsed once per process)."""
-    return method.parse_expression(text)
-
-
-def _finite(value: float, field: str) -> float:
-    if not math.isfinite(value):
-        raise Invalid(f"{field}: the result is not a finite number", field=field)
-    return float(value)
-
-
-def _fit(xs: list[float] | np.ndarray, ss: list[float] | np.ndarray, weights: np.ndarray, *,
-         kind: str, initial_slope: float, domain: tuple[float, float],
-         x_uncertainty: list[float] | np.ndarray | None = None,
-         noise_sigma: float | None = None) -> method.FittedFunction:
-    """f_est of stored tuples with their weights (source × drift policy) and x uncertainties
-    (0: exact; > 0: interval-censored); weight 0 drops one."""
-    x, s, w = np.asarray(xs, float), np.asarray(ss, float), np.asarray(weights, float)
-    u = np.zeros_like(x) if x_uncertainty is None else np.asarray(x_uncertainty, float)
-    keep = w > 0
-    if not keep.all():
-        x, s, w, u = x[keep], s[keep], w[keep], u[keep]
-    if kind not in method.ESTIMATOR_KINDS:   # a kind this method core no longer offers
-        kind = "pchip"
-    return method.fit(x, s, kind=kind, initial_slope=initial_slope,  # type: ignore[arg-type]
-                      weights=w, domain=domain, x_uncertainty=u, noise_sigma=noise_sigma)
-
-
-def _band_warning(cover: method.BandCoverage, noise_band: float, unit: str) -> str | None:
-    """What the function view says when the noise band covers too much of the signal."""
-    if not cover.warn:
-        return None
-    share = ("all" if not math.isfinite(cover.share) or cover.share >= 1
-             else f"{cover.share:.0%}")
-    lo, hi = cover.no_change
-    return (f"The noise band ±{noise_band:g} covers {share} of the signal's span over the range "
-            f"({cover.span:.4g}): a part anywhere from {lo:+.3g} to {hi:+.3g} {unit} reads as no "
-            f"change, and a corrective loop may stop anywhere there. Narrow the noise band (to "
-            f"about 3 σ of a reading), send several readings, or use a signal that moves more.")
-
-
-def noise_sigma(mapping: m.Mapping) -> tuple[float, str]:
-    """σ of one reading of the mapping's signal and where it comes from (:func:`mr.reading_sigma`)."""
-    return mr.reading_sigma(mapping.noise_sigma, mapping.noise_sigma_source, mapping.noise_band)
-
-
-def fit_noise_sigma(mapping: m.Mapping) -> float | None:
-    """σ of one combined signal value as the fit sees it (:func:`mr.fit_sigma`)."""
-    return mr.fit_sigma(mapping.noise_sigma, mapping.noise_pool)
-
-
-@dataclass
-class _TupleColumns:
-    epoch: int
-    ids: np.ndarray
-    x: np.ndarray
-    s: np.ndarray
-    w: np.ndarray
-    u: np.ndarray
-
-
-class TupleColumnsCache:
-    """The active tuples of each mapping as arrays, read incrementally.
-
-    Adding a tuple does not change the mapping's ``tuples_epoch``: the next read fetches only
-    the tuples with a higher id, and checks the count, so a tuple committed late by another
-    process (a lower id seen after a higher one) forces a full read. Retiring, restoring or
-    re-weighting bumps the epoch: a full read. At 10⁶ tuples a full read takes seconds, an
-    incremental one milliseconds.
-    """
-
-    def __init__(self, size: int) -> None:
-        self._size = size
-        self._items: OrderedDict[int, _TupleColumns] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, session: Session, mapping: m.Mapping) -> _TupleColumns:
-        with self._lock:
-            cached = self._items.get(mapping.id)
-        if cached is not None and cached.epoch == mapping.tuples_epoch:
-            last = int(cached.ids[-1]) if cached.ids.size else 0
-            ids, x, s, w, u = repo.active_tuple_columns(session, mapping_id=mapping.id,
-                                                        after_id=last)
-            total = repo.count_active_tuples(session, mapping_ids=[mapping.id]).get(mapping.id, 0)
-            if cached.ids.size + ids.size == total:
-                fresh = _TupleColumns(cached.epoch, np.concatenate([cached.ids, ids]),
-                                      np.concatenate([cached.x, x]), np.concatenate([cached.s, s]),
-                                      np.concatenate([cached.w, w]), np.concatenate([cached.u, u]))
-                self._store(mapping.id, fresh)
-                return fresh
-        ids, x, s, w, u = repo.active_tuple_columns(session, mapping_id=mapping.id)
-        fresh = _TupleColumns(mapping.tuples_epoch, ids, x, s, w, u)
-        self._store(mapping.id, fresh)
-        return fresh
-
-    def _store(self, mapping_id: int, columns: _TupleColumns) -> None:
-        with self._lock:
-            current = self._items.get(mapping_id)
-            if current is None or current.epoch <= columns.epoch:
-                self._items[mapping_id] = columns
-                self._items.move_to_end(mapping_id)
-            while len(self._items) > self._size:
-                self._items.popitem(last=False)
-
-
-@contextmanager
-def _unavailable_on_db_error() -> Iterator[None]:
-    """An unreachable or locked database is a 503 with a retry hint, never a 500."""
-    try:
-        yield
-    except OperationalError as exc:
-        raise Unavailable(f"the database is unavailable ({type(exc.orig).__name__}); retry "
-                          "in a moment") from None
-
-
-@contextmanager
-def _write_errors() -> Iterator[None]:
-    """A write's database failures as the API's errors: unreachable or locked (503), too many
-    writers queued (503), a change made at the same moment (409)."""
-    try:
-        with _unavailable_on_db_error():
-            yield
-    except WriterQueueTimeout:
-        raise Unavailable("the database is busy: too many writers are queued; retry in a "
-                          "moment") from None
-    except StaleDataError:
-        raise Conflict("another client changed this at the same moment; read it and "
-                       "retry") from None
-    except IntegrityError:
-        raise Conflict("the change conflicts with one made at the same moment; retry") from None
-
+__all__ = ["CalibrationService", "FunctionCache", "IdempotencyKey", "TupleColumnsCache",
+           "hash_token"]
 
 DRIFT_QUIET_TO_RESOLVE = 10   # learned tuples without an alarm that resolve an episode
 DRIFT_OLD_WEIGHT = 0.1        # weight of pre-drift tuples while a shape drift is open
 DRIFT_RETIRE_Z = 3.0          # pre-drift tuples further off than this (in σ) are retired
-
-
-def _fmt(value: float, unit: str) -> str:
-    return f"{value:+.2f} {unit}"
 
 
 class CalibrationService:
@@ -274,175 +71,25 @@ class CalibrationService:
         self.db = db
         self.settings = settings
         self.notifier = notifier
-        self.cache = FunctionCache(settings.fit_cache_size)
-        self.columns = TupleColumnsCache(settings.fit_cache_size)
-        self._last_purge = datetime.min.replace(tzinfo=UTC)
+        self.uow = UnitOfWork(db, settings, notifier)
+        self.fits = Fits(db, settings)
+        self.cache = self.fits.cache
+        self.columns = self.fits.columns
         # the newest raw readings a controller sent per mapping (for "record the reference")
-        self._latest: dict[int, sc.LatestReadings] = {}
-        # the sensors of the cells and their tracked offsets (changecal.sensors)
-        self.sensors = SensorOps(self)
-
-    # ------------------------------------------------------------------ transactions
-
-    def _write(
-        self,
-        *,
-        actor: str,
-        idem: IdempotencyKey | None,
-        out: type[T],
-        work: Callable[[Session, datetime], T],
-    ) -> T:
-        """Run ``work`` in one write transaction; replay the stored answer for a retried key.
-        Inside ``transaction()`` it runs in that one (without the key: the whole is one call)."""
-        outer = _TRANSACTION.get()
-        if outer is not None and outer[0] == id(self):
-            return work(outer[1], outer[2])
-        # also the reads of a stored answer: an unreachable database is a 503, not a 500
-        with _write_errors():
-            result = self._write_once(actor=actor, idem=idem, out=out, work=work)
-        self.notifier.notify()
-        return result
-
-    def _write_once(
-        self,
-        *,
-        actor: str,
-        idem: IdempotencyKey | None,
-        out: type[T],
-        work: Callable[[Session, datetime], T],
-    ) -> T:
-        if idem is not None:
-            with self.db.read() as session:
-                replay = self._replay(session, actor=actor, idem=idem, out=out)
-            if replay is not None:
-                return replay
-        try:
-            with self.db.write() as session:
-                if idem is not None:
-                    replay = self._replay(session, actor=actor, idem=idem, out=out)
-                    if replay is not None:
-                        return replay
-                result = work(session, utcnow())
-                if idem is not None:
-                    self._purge_idempotency(session, now=utcnow())
-                    session.add(
-                        m.IdempotencyRecord(
-                            actor=actor, key=idem.key, method="POST", path="",
-                            request_hash=idem.fingerprint, status_code=200,
-                            response=result.model_dump(mode="json"),
-                        )
-                    )
-        except IntegrityError:
-            if idem is not None:   # the same key at the same moment: the first one's answer
-                with self.db.read() as session:
-                    replay = self._replay(session, actor=actor, idem=idem, out=out)
-                if replay is not None:
-                    return replay
-            raise
-        return result
-
-    @contextmanager
-    def transaction(self) -> Iterator[Session]:
-        """Several writes as one: every write operation called inside the block runs in this
-        one transaction (committed when the block ends, all rolled back on any error). Used by
-        ``changecal.cellfile`` to apply a file of mappings whole or not at all."""
-        if _TRANSACTION.get() is not None:
-            raise RuntimeError("transaction() does not nest")
-        with _write_errors(), self.db.write() as session:
-            token = _TRANSACTION.set((id(self), session, utcnow()))
-            try:
-                yield session
-            finally:
-                _TRANSACTION.reset(token)
-        self.notifier.notify()
-
-    def _purge_idempotency(self, session: Session, *, now: datetime) -> None:
-        """Forget stored answers older than the retention (at most once a minute per process)."""
-        if (now - self._last_purge).total_seconds() < 60:
-            return
-        self._last_purge = now
-        repo.delete_idempotency_before(
-            session, before=now - timedelta(hours=self.settings.idempotency_ttl_hours))
-
-    def _read(self, work: Callable[[Session], T]) -> T:
-        with _unavailable_on_db_error(), self.db.read() as session:
-            return work(session)
-
-    @staticmethod
-    def _replay(session: Session, *, actor: str, idem: IdempotencyKey, out: type[T]) -> T | None:
-        rec = repo.get_idempotency(session, actor=actor, key=idem.key)
-        if rec is None:
-            return None
-        if rec.request_hash != idem.fingerprint:
-            raise Invalid("Idempotency-Key was already used for a different request",
-                          field="Idempotency-Key")
-        return out.model_validate(rec.response)
+        self.seen = Seen()
+        # the sensors of the cells and their tracked offsets
+        self.sensor_effects = SensorEffects(self.uow, self.fits, settings)
+        self.sensors = Sensors(self.uow, self.fits, self.sensor_effects, settings)
+        # several writes as one (changecal.cellfile): UnitOfWork.transaction
+        self.transaction = self.uow.transaction
 
     # ------------------------------------------------------------------ helpers
-
-    @staticmethod
-    def _event(session: Session, *, at: datetime, actor: str, kind: str, mapping_id: int | None,
-               subject: str, subject_id: int | None, **data: Any) -> None:
-        repo.add_event(session, at=at, actor=actor, kind=kind, mapping_id=mapping_id,
-                       subject=subject, subject_id=subject_id, data=data)
-
-    def _fitted(self, session: Session, mapping: m.Mapping) -> method.FittedFunction:
-        """f_est as the mapping stands: its active tuples, weighted by source and drift policy
-        (and by an open drift episode's down-weighting of the tuples before it)."""
-        aged = mapping.drift_policy == "window" and mapping.drift_window_age_s > 0
-        bucket = 0
-        if aged:   # the window moves with time: refit every 1/50 of it (at most once a second)
-            step = max(1.0, mapping.drift_window_age_s / 50)
-            bucket = int(utcnow().timestamp() // step)
-
-        def build() -> method.FittedFunction:
-            if aged:
-                since = utcnow() - timedelta(seconds=mapping.drift_window_age_s)
-                ids, x, s, w, u = repo.active_tuple_columns(session, mapping_id=mapping.id,
-                                                            created_since=since)
-            else:
-                cols = self.columns.get(session, mapping)
-                ids, x, s, w, u = cols.ids, cols.x, cols.s, cols.w, cols.u
-            episode = repo.open_drift_episode(session, mapping_id=mapping.id)
-            old_before, old_weight = ((episode.old_before, episode.old_weight)
-                                      if episode is not None else (None, 1.0))
-            weights = w * md.policy_weights(
-                ids, policy=mapping.drift_policy, window=mapping.drift_window,
-                half_life=mapping.drift_half_life, old_before=old_before, old_weight=old_weight)
-            return _fit(x, s, weights, kind=mapping.estimator,
-                        initial_slope=mapping.initial_slope,
-                        domain=(mapping.range_lo, mapping.range_hi), x_uncertainty=u,
-                        noise_sigma=fit_noise_sigma(mapping))
-
-        return self.cache.get((mapping.id, (mapping.revision, bucket)), build)
-
-    def _warm(self, *, mapping_id: int | None = None, loop_id: int | None = None,
-              attempt_id: int | None = None) -> None:
-        """Fit the mapping's function, if it is not cached, in a read transaction *before* a
-        write that needs it, so that a refit never runs while holding the write lock (on
-        SQLite that lock is the whole database's). Errors are left to the write itself."""
-        try:
-            with self.db.read() as session:
-                if loop_id is not None:
-                    mapping_id = repo.get_loop(session, loop_id=loop_id).mapping_id
-                if attempt_id is not None:
-                    mapping_id = repo.get_attempt(session, attempt_id=attempt_id).mapping_id
-                if mapping_id is None:
-                    return
-                mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
-                self._fitted(session, mapping)
-        except (NotFound, OperationalError):
-            return
-
-    def _saw(self, mapping: m.Mapping, readings: dict[str, float], source: str) -> None:
-        self._latest[mapping.id] = sc.LatestReadings(mapping_id=mapping.id, readings=readings,
-                                                     at=utcnow(), source=source)
 
     def latest_readings(self, mapping_id: int) -> sc.LatestReadings:
         """The newest readings a controller sent for this mapping (this process, else stored)."""
         def work(session: Session) -> sc.LatestReadings:
             mapping = repo.get_mapping(session, mapping_id=mapping_id)
-            seen = self._latest.get(mapping.id)
+            seen = self.seen.get(mapping.id)
             stored = repo.latest_stored_readings(session, mapping_id=mapping.id)
             if stored is not None and (seen is None or stored[1] > seen.at):
                 seen = sc.LatestReadings(mapping_id=mapping.id, readings=stored[0],
@@ -452,123 +99,7 @@ class CalibrationService:
                                "let the cell run one estimate first", field="mapping_id")
             return seen
 
-        return self._read(work)
-
-    @staticmethod
-    def _signal(mapping: m.Mapping, readings: dict[str, float], field: str = "readings") -> float:
-        expr = _expression(mapping.signal)
-        try:
-            return expr.evaluate(readings)
-        except method.ReadingsError as exc:
-            name = f"{field}.{exc.channel}" if exc.channel else field
-            raise Invalid(exc.message, field=name) from None
-
-    def _combined(self, mapping: m.Mapping, readings: dict[str, Any],
-                  field: str = "readings") -> tuple[mr.CombinedReadings, float]:
-        """Each channel's readings (one number or a list) combined robustly, and the raw
-        signal of the combined values. A missing channel is a 422 naming it; channels the
-        signal does not read are left out (``combined.ignored``), so that one readings dict of
-        a cell can go to every mapping."""
-        expr = _expression(mapping.signal)
-        read = set(expr.channels)
-        ignored = tuple(sorted(k for k in readings if k not in read))
-        readings = {k: v for k, v in readings.items() if k in read}
-        self._signal(mapping, {k: 0.0 for k in readings}, field)   # channel names first
-        try:
-            combined = mr.combine_readings(readings, dict(expr.terms))
-        except ValueError as exc:
-            raise Invalid(str(exc), field=field) from None
-        combined = replace(combined, ignored=ignored)
-        return combined, self._signal(mapping, combined.values, field)
-
-    @staticmethod
-    def _learn_noise(session: Session, mapping: m.Mapping, combined: mr.CombinedReadings, *,
-                     at: datetime, from_request: bool = True) -> None:
-        """Feed the mapping's noise pool with the spread of several readings per channel;
-        publish σ (and bump the revision: the fit uses it) when it moved by more than 10 %,
-        when it is the first measurement, or when its source or the typical readings per
-        request changed. Single readings teach nothing and write nothing."""
-        if combined.used < 2:
-            return
-        pool = mapping.noise_pool or {}
-        new = mr.pooled_noise(pool, combined.sigma_one, combined.used, band=mapping.noise_band,
-                              from_request=from_request)
-        if new == pool:
-            return
-        mapping.noise_pool = new
-        changed = new.get("m_fit") != pool.get("m_fit")
-        published = mr.published_noise(new, mapping.noise_sigma, mapping.noise_sigma_source)
-        if published is not None:
-            mapping.noise_sigma, mapping.noise_sigma_source = published
-            changed = True
-        if changed:
-            repo.bump_revision(session, mapping=mapping, at=at)
-
-    @staticmethod
-    def _advice(mapping: m.Mapping, fn: method.FittedFunction, x_est: float,
-                combined: mr.CombinedReadings) -> mr.Advice:
-        """How many readings this mapping's tolerance asks for at ``x_est``."""
-        sigma, source = noise_sigma(mapping)
-        if source == "noise_band" and combined.sigma_one is not None:
-            sigma = mr.floored_sigma(combined.sigma_one, mapping.noise_band)
-        slope = float(fn.slope_at(x_est))
-        return mr.advise(sigma, slope, mapping.tolerance, sent=max(1, combined.used),
-                         unit=mapping.unit)
-
-    @staticmethod
-    def _require_reference(mapping: m.Mapping) -> tuple[float, float]:
-        if mapping.p_ref is None or mapping.s_ref is None:
-            raise Conflict(f"mapping '{mapping.name}' has no reference yet: record it first "
-                           f"(POST /api/v1/mappings/{mapping.id}/reference)")
-        return mapping.p_ref, mapping.s_ref
-
-    def _applied(self, session: Session, mapping: m.Mapping) -> Applied:
-        """The sensor offsets to take out of the mapping's readings now, relative to its
-        current reference (``changecal.sensors``)."""
-        return self.sensors.applied(session, mapping)
-
-    @staticmethod
-    def _require_case(mapping: m.Mapping, *, loop: bool) -> None:
-        if loop and not mapping.motion_alters_signal:
-            raise Conflict(f"mapping '{mapping.name}' is one where the robot's motion does not "
-                           "alter the signal: use estimate attempts, not corrective loops")
-        if not loop and mapping.motion_alters_signal:
-            raise Conflict(f"mapping '{mapping.name}' is one where the robot's motion alters the "
-                           "signal: use corrective loops, not estimate attempts")
-
-    def _add_tuple(self, session: Session, *, mapping: m.Mapping, x: float, s: float,
-                   source: str, at: datetime, actor: str, attempt_id: int | None = None,
-                   loop_id: int | None = None, note: str = "",
-                   measured_with: m.Reference | None = None,
-                   x_uncertainty: float = 0.0) -> m.CalibrationTuple:
-        """Store one tuple, relative to the mapping's current reference; ``x_uncertainty`` > 0
-        makes it interval-censored (the truth lies within ``x ± x_uncertainty``).
-
-        ``measured_with`` is the reference the signal ``s`` was taken against (an attempt's or
-        a loop's, recorded when it started); if the mapping was re-referenced at the same
-        position since, ``s`` is converted to the current reference."""
-        # the one place a tuple is stored: none outside the mapping's range, ever (callers
-        # check first and answer with their own field; this is the invariant's last guard)
-        problem = method.outside_range(x, mapping.range_lo, mapping.range_hi)
-        if problem is not None:
-            raise Invalid(f"{problem}: no tuple outside the mapping's range is stored", field="x")
-        if (measured_with is not None and mapping.s_ref is not None
-                and measured_with.id != mapping.reference_id
-                and measured_with.position == mapping.p_ref):
-            current = repo.get_reference(session, reference_id=mapping.reference_id)
-            s = s + measured_with.s_ref - mapping.s_ref + (
-                reference_shift(mapping, measured_with.offsets, current.offsets)
-                if current is not None else 0.0)
-            note = (note + " " if note else "") + (
-                f"s converted from reference #{measured_with.id} to #{mapping.reference_id}")
-        row = m.CalibrationTuple(
-            mapping_id=mapping.id, x=_finite(x, "x"), s=_finite(s, "s"),
-            x_uncertainty=max(0.0, _finite(x_uncertainty, "x_uncertainty")), source=source,
-            attempt_id=attempt_id, loop_id=loop_id, reference_id=mapping.reference_id,
-            note=note, active=True, created_at=at, actor=actor,
-        )
-        session.add(row)
-        return row
+        return self.uow.read(work)
 
     # ------------------------------------------------------------------ drift
 
@@ -601,12 +132,6 @@ class CalibrationService:
                 self._resolve_episode(session, mapping=mapping, episode=episode, at=at,
                                       actor=actor)
 
-    def _since_at(self, session: Session, since_tuple_id: int | None) -> datetime | None:
-        if since_tuple_id is None:
-            return None
-        row = session.get(m.CalibrationTuple, since_tuple_id)
-        return row.created_at if row is not None else None
-
     def _open_episode(self, session: Session, *, mapping: m.Mapping, alarm: md.DriftAlarm,
                       fn: method.FittedFunction, at: datetime, actor: str,
                       source: str = "residuals",
@@ -616,7 +141,7 @@ class CalibrationService:
         ep = m.DriftEpisode(
             mapping_id=mapping.id, status="open", source=source, kind=alarm.kind,
             policy=mapping.drift_policy, detected_at=at, since_tuple_id=alarm.since,
-            since_at=self._since_at(session, alarm.since), direction=alarm.direction,
+            since_at=since_at(session, alarm.since), direction=alarm.direction,
             statistic=alarm.statistic, residuals=alarm.count, offset_s=alarm.offset_s,
             offset_x=offset_x, alarms=1, actions=[], reference_before_id=mapping.reference_id,
             actor=actor,
@@ -633,20 +158,16 @@ class CalibrationService:
                               f"{mapping.drift_window} tuples, so older ones drop out",
                     "forgetting": f"nothing changed: the forgetting policy halves a tuple's "
                                   f"weight every {mapping.drift_half_life:g} newer tuples"}
-            self._episode_action(ep, at, "reported", what.get(mapping.drift_policy, "reported"))
+            episode_action(ep, at, "reported", what.get(mapping.drift_policy, "reported"))
             repo.bump_revision(session, mapping=mapping, at=at)
-        self._watch_from_now(session, mapping=mapping, episode=ep)
-        self._event(session, at=at, actor=actor, kind="drift.detected", mapping_id=mapping.id,
-                    subject="drift", subject_id=ep.id, source=source, drift_kind=ep.kind,
-                    offset_s=ep.offset_s, offset_x=ep.offset_x, unit=mapping.unit,
-                    statistic=ep.statistic, residuals=ep.residuals, since_tuple_id=ep.since_tuple_id,
-                    policy=ep.policy, action=ep.actions[-1]["action"],
-                    message=ep.actions[-1]["message"])
+        watch_from_now(session, mapping=mapping, episode=ep)
+        self.uow.event(session, at=at, actor=actor, kind="drift.detected", mapping_id=mapping.id,
+                       subject="drift", subject_id=ep.id, source=source, drift_kind=ep.kind,
+                       offset_s=ep.offset_s, offset_x=ep.offset_x, unit=mapping.unit,
+                       statistic=ep.statistic, residuals=ep.residuals, since_tuple_id=ep.since_tuple_id,
+                       policy=ep.policy, action=ep.actions[-1]["action"],
+                       message=ep.actions[-1]["message"])
         return ep
-
-    @staticmethod
-    def _episode_action(ep: m.DriftEpisode, at: datetime, action: str, message: str) -> None:
-        ep.actions = [*ep.actions, {"at": at.isoformat(), "action": action, "message": message}]
 
     def _correct(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                  alarm: md.DriftAlarm, fn: method.FittedFunction, at: datetime, actor: str,
@@ -668,7 +189,7 @@ class CalibrationService:
         already = (current.auto_offset or 0.0) if current is not None else 0.0
         # an offset of a tracked sensor is measured by its reference moments, not guessed
         # from residuals (a shift of the position is not what they measure)
-        tracked = alarm.kind != "shift" and self.sensors.tracks(session, mapping)
+        tracked = alarm.kind != "shift" and tracks(session, mapping)
         why = md.auto_re_reference(offset_s, noise_band=mapping.noise_band,
                                    motion_alters_signal=mapping.motion_alters_signal,
                                    source=source, max_bands=self.settings.drift_auto_max_bands,
@@ -705,24 +226,16 @@ class CalibrationService:
             "since_tuple_id": since_id, "reason": reason, "source": source,
             "readings": readings, "proposed_at": at.isoformat(),
         }
-        self._episode_action(
+        episode_action(
             episode, at, "needs_operator",
             f"nothing changed, waiting for an operator: {reason}; proposed: re-reference by "
             f"{offset_s:+.4g} ({offset_x:+.3g} {mapping.unit})"
             + (f" and shift the older tuples by {-x_shift:+.4g} {mapping.unit}"
                if x_shift is not None else ""))
         repo.bump_revision(session, mapping=mapping, at=at)
-        self._event(session, at=at, actor=actor, kind="drift.needs_operator",
-                    mapping_id=mapping.id, subject="drift", subject_id=episode.id,
-                    offset_s=offset_s, offset_x=offset_x, x_shift=x_shift, reason=reason)
-
-    def _watch_from_now(self, session: Session, *, mapping: m.Mapping,
-                        episode: m.DriftEpisode) -> None:
-        """The episode changed something (or was opened): from now on only tuples learned
-        after this moment count towards its resolution."""
-        session.flush()
-        episode.watch_from_tuple_id = repo.newest_tuple_id(session, mapping_id=mapping.id)
-        episode.quiet = 0
+        self.uow.event(session, at=at, actor=actor, kind="drift.needs_operator",
+                       mapping_id=mapping.id, subject="drift", subject_id=episode.id,
+                       offset_s=offset_s, offset_x=offset_x, x_shift=x_shift, reason=reason)
 
     def apply_drift(self, episode_id: int, reason: str, *, actor: str,
                     idem: IdempotencyKey | None = None) -> sc.DriftEpisodePublic:
@@ -737,13 +250,13 @@ class CalibrationService:
                 raise Conflict(f"drift episode {ep.id} proposes nothing to apply")
             prop = dict(ep.proposal)
             if prop.get("source") == "sensor":   # a sensor's offset: for the whole cell
-                self.sensors.apply_proposal(session, episode=ep, mapping=mapping,
-                                            reason=reason, at=now, actor=actor)
-                self._event(session, at=now, actor=actor, kind="drift.applied",
-                            mapping_id=mapping.id, subject="drift", subject_id=ep.id,
-                            offset_s=prop["offset_s"], x_shift=None, reason=reason,
-                            cell=prop.get("cell"), channel=prop.get("channel"))
-                return self._episode_public(ep, mapping.unit)
+                self.sensor_effects.apply_proposal(session, episode=ep, mapping=mapping,
+                                                   reason=reason, at=now, actor=actor)
+                self.uow.event(session, at=now, actor=actor, kind="drift.applied",
+                               mapping_id=mapping.id, subject="drift", subject_id=ep.id,
+                               offset_s=prop["offset_s"], x_shift=None, reason=reason,
+                               cell=prop.get("cell"), channel=prop.get("channel"))
+                return episode_public(ep, mapping.unit)
             ep.proposal = None
             if prop.get("x_shift") is not None:
                 ep.kind = "shift"
@@ -751,16 +264,16 @@ class CalibrationService:
                                offset_s=float(prop["offset_s"]),
                                since_id=prop.get("since_tuple_id"), at=now, actor=actor,
                                readings=prop.get("readings"), x_shift=prop.get("x_shift"))
-            self._episode_action(ep, now, "applied",
-                                 f"applied by {actor}" + (f": {reason}" if reason else ""))
+            episode_action(ep, now, "applied",
+                           f"applied by {actor}" + (f": {reason}" if reason else ""))
             mapping.drift_monitor = md.Monitor().to_dict()
-            self._watch_from_now(session, mapping=mapping, episode=ep)
-            self._event(session, at=now, actor=actor, kind="drift.applied",
-                        mapping_id=mapping.id, subject="drift", subject_id=ep.id,
-                        offset_s=prop["offset_s"], x_shift=prop.get("x_shift"), reason=reason)
-            return self._episode_public(ep, mapping.unit)
+            watch_from_now(session, mapping=mapping, episode=ep)
+            self.uow.event(session, at=now, actor=actor, kind="drift.applied",
+                           mapping_id=mapping.id, subject="drift", subject_id=ep.id,
+                           offset_s=prop["offset_s"], x_shift=prop.get("x_shift"), reason=reason)
+            return episode_public(ep, mapping.unit)
 
-        return self._write(actor=actor, idem=idem, out=sc.DriftEpisodePublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.DriftEpisodePublic, work=work)
 
     def _re_reference(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                       offset_s: float, since_id: int | None, at: datetime, actor: str,
@@ -773,18 +286,18 @@ class CalibrationService:
         reference in all (``models.Reference.auto_offset``)."""
         old = repo.get_reference(session, reference_id=mapping.reference_id) if mapping.reference_id else None
         if old is None or mapping.s_ref is None:
-            self._episode_action(episode, at, "reported", "no reference to move: record one")
+            episode_action(episode, at, "reported", "no reference to move: record one")
             return
         # the sensor offsets it is relative to: the old reference's, so that only the offset
         # measured is added; with readings, the offsets now (and s_ref shifted by what they
         # changed since), so that its readings are those of the pose at the offsets it names
         offsets, shift = dict(old.offsets or {}), 0.0
         if readings:
-            offsets = self.sensors.snapshot(session, mapping.cell)
+            offsets = snapshot(session, mapping.cell)
             shift = reference_shift(mapping, old.offsets, offsets)
         new = m.Reference(mapping_id=mapping.id, position=old.position,
                           readings=readings if readings is not None else {},
-                          s_ref=_finite(old.s_ref + offset_s + shift, "s_ref"), offsets=offsets,
+                          s_ref=finite(old.s_ref + offset_s + shift, "s_ref"), offsets=offsets,
                           auto_offset=auto_offset,
                           note=f"drift episode {episode.id}: s_ref {old.s_ref:.4g} "
                                f"{offset_s:+.4g}" + ("" if readings else " (derived from the "
@@ -797,7 +310,7 @@ class CalibrationService:
         if since_id is not None:
             for row in repo.active_tuples_since(session, mapping_id=mapping.id, since_id=since_id,
                                                 reference_id=old.id):
-                moved.append(self._relearn(
+                moved.append(relearn(
                     session, mapping=mapping, row=row, x=row.x, s=row.s - offset_s, at=at,
                     actor=actor,
                     reason=f"learned under reference #{old.id} after the drift of episode "
@@ -810,7 +323,7 @@ class CalibrationService:
             for row in repo.active_tuples_before(session, mapping_id=mapping.id,
                                                  before_id=since_id):
                 x_new = row.x - x_shift
-                copied = self._relearn(
+                copied = relearn(
                     session, mapping=mapping, row=row, x=x_new, s=row.s - offset_s, at=at,
                     actor=actor,
                     reason=f"the fixture moved {x_shift:+.4g} {mapping.unit} (drift episode "
@@ -823,36 +336,16 @@ class CalibrationService:
         session.flush()
         repo.bump_tuples_epoch(session, mapping=mapping)
         repo.bump_revision(session, mapping=mapping, at=at)
-        self._episode_action(
+        episode_action(
             episode, at, "re_referenced",
             f"re-referenced: s_ref {old.s_ref:.4g} → {new.s_ref:.4g} ({offset_s:+.4g}); "
             f"{len(moved)} tuple(s) learned since the drift re-learned with s {-offset_s:+.4g}"
             + (f"; the fixture moved {x_shift:+.4g} {mapping.unit}: {shifted} tuple(s) from "
                f"before the drift re-learned shifted by {-x_shift:+.4g} {mapping.unit}"
                if x_shift is not None else ""))
-        self._event(session, at=at, actor=actor, kind="reference.recorded",
-                    mapping_id=mapping.id, subject="reference", subject_id=new.id,
-                    position=new.position, s_ref=new.s_ref, drift_episode_id=episode.id)
-
-    @staticmethod
-    def _retire(session: Session, *, row: m.CalibrationTuple, reason: str, at: datetime,
-                actor: str) -> None:
-        """Take a tuple out of the fit, with the reason in its history (it can be restored)."""
-        row.active = False
-        row.discard_reason = reason
-        session.add(m.TupleStatusChange(tuple_id=row.id, at=at, active=False, reason=reason,
-                                        actor=actor))
-
-    def _relearn(self, session: Session, *, mapping: m.Mapping, row: m.CalibrationTuple,
-                 x: float, s: float, at: datetime, actor: str, reason: str, note: str,
-                 copy: bool = True) -> m.CalibrationTuple | None:
-        """Retire ``row`` and, if ``copy``, learn it again as ``(x, s)`` with its provenance."""
-        self._retire(session, row=row, reason=reason, at=at, actor=actor)
-        if not copy or method.outside_range(x, mapping.range_lo, mapping.range_hi) is not None:
-            return None
-        return self._add_tuple(session, mapping=mapping, x=x, s=s, source=row.source, at=at,
-                               actor=actor, attempt_id=row.attempt_id, loop_id=row.loop_id,
-                               note=note, x_uncertainty=row.x_uncertainty)
+        self.uow.event(session, at=at, actor=actor, kind="reference.recorded",
+                       mapping_id=mapping.id, subject="reference", subject_id=new.id,
+                       position=new.position, s_ref=new.s_ref, drift_episode_id=episode.id)
 
     def _escalate_episode(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                           alarm: md.DriftAlarm, fn: method.FittedFunction, at: datetime,
@@ -878,21 +371,21 @@ class CalibrationService:
                 episode.old_before = episode.since_tuple_id
                 episode.old_weight = DRIFT_OLD_WEIGHT
                 episode.escalated_at = at
-                self._episode_action(
+                episode_action(
                     episode, at, "down_weighted",
                     f"the offset did not explain it: tuples learned before the drift weigh "
                     f"{DRIFT_OLD_WEIGHT:g} until newer ones agree with them")
                 repo.bump_revision(session, mapping=mapping, at=at)
         else:
-            self._episode_action(episode, at, "reported",
-                                 f"still drifting ({alarm.offset_s:+.4g} more)")
+            episode_action(episode, at, "reported",
+                           f"still drifting ({alarm.offset_s:+.4g} more)")
             repo.bump_revision(session, mapping=mapping, at=at)
-        self._watch_from_now(session, mapping=mapping, episode=episode)
-        self._event(session, at=at, actor=actor, kind="drift.escalated", mapping_id=mapping.id,
-                    subject="drift", subject_id=episode.id, offset_s=alarm.offset_s,
-                    offset_x=alarm.offset_x, unit=mapping.unit, statistic=alarm.statistic,
-                    alarms=episode.alarms, kind_now=episode.kind,
-                    message=episode.actions[-1]["message"])
+        watch_from_now(session, mapping=mapping, episode=episode)
+        self.uow.event(session, at=at, actor=actor, kind="drift.escalated", mapping_id=mapping.id,
+                       subject="drift", subject_id=episode.id, offset_s=alarm.offset_s,
+                       offset_x=alarm.offset_x, unit=mapping.unit, statistic=alarm.statistic,
+                       alarms=episode.alarms, kind_now=episode.kind,
+                       message=episode.actions[-1]["message"])
 
     def _resolve_episode(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                          at: datetime, actor: str) -> None:
@@ -905,16 +398,16 @@ class CalibrationService:
             # copies it made or the tuples it re-weighted
             _, x, s, w, u = repo.active_tuple_columns(
                 session, mapping_id=mapping.id, after_id=episode.watch_from_tuple_id or 0)
-            fn = _fit(x, s, w, kind=mapping.estimator, initial_slope=mapping.initial_slope,
-                      domain=(mapping.range_lo, mapping.range_hi), x_uncertainty=u,
-                      noise_sigma=fit_noise_sigma(mapping))
+            fn = fit(x, s, w, kind=mapping.estimator, initial_slope=mapping.initial_slope,
+                     domain=(mapping.range_lo, mapping.range_hi), x_uncertainty=u,
+                     noise_sigma=fit_noise_sigma(mapping))
             for row in repo.active_tuples_before(session, mapping_id=mapping.id,
                                                  before_id=episode.old_before):
                 r = md.residual(fn, row.x, row.s, noise_band=mapping.noise_band,
                                 lo=mapping.range_lo, hi=mapping.range_hi)
                 if abs(r.z) > DRIFT_RETIRE_Z:
-                    self._retire(session, row=row, at=at, actor=actor,
-                                 reason=f"contradicted by the tuples learned after drift episode "
+                    retire(session, row=row, at=at, actor=actor,
+                           reason=f"contradicted by the tuples learned after drift episode "
                                         f"{episode.id} ({r.x_residual:+.3g} {mapping.unit})")
                     retired += 1
             repo.bump_tuples_epoch(session, mapping=mapping)
@@ -923,56 +416,21 @@ class CalibrationService:
         episode.resolution = (f"{DRIFT_QUIET_TO_RESOLVE} learned tuples in a row agreed with the "
                               "function" + (f"; {retired} older tuple(s) that still contradicted "
                                             "it were retired" if episode.old_before else ""))
-        self._episode_action(episode, at, "resolved", episode.resolution)
+        episode_action(episode, at, "resolved", episode.resolution)
         repo.bump_revision(session, mapping=mapping, at=at)
-        self._event(session, at=at, actor=actor, kind="drift.resolved", mapping_id=mapping.id,
-                    subject="drift", subject_id=episode.id, retired=retired,
-                    message=episode.resolution)
-
-    def _episode_public(self, ep: m.DriftEpisode, unit: str) -> sc.DriftEpisodePublic:
-        direction = "above" if ep.direction > 0 else "below"
-        head = {
-            "residuals": f"Drift detected: {ep.residuals} learned tuple(s) in a row put the part "
-                         f"{direction} the estimate, by {ep.offset_x:+.3g} {unit} "
-                         f"({ep.offset_s:+.3g} in signal units)",
-            "reference_check": f"Drift detected by a reference check: the sensor reads "
-                               f"{ep.offset_s:+.3g} away from the reference "
-                               f"({ep.offset_x:+.3g} {unit})",
-            "sensor": f"A tracked sensor of the cell moved by {ep.offset_s:+.3g} of this "
-                      f"signal in one update ({ep.offset_x:+.3g} {unit})",
-        }[ep.source]
-        def sentence(text: str) -> str:
-            return text[:1].upper() + text[1:].rstrip(".") + "."
-
-        did = [a["message"] for a in ep.actions if a["action"] not in ("resolved", "dismissed")]
-        parts = [head + ".", *(sentence(d) for d in did[-2:])]
-        if ep.resolution:
-            parts.append(sentence(("Resolved: " if ep.status == "resolved" else "Dismissed: ")
-                                  + ep.resolution))
-        return sc.DriftEpisodePublic(
-            id=ep.id, mapping_id=ep.mapping_id, status=ep.status, source=ep.source,  # type: ignore[arg-type]
-            kind=ep.kind, policy=ep.policy, detected_at=ep.detected_at,  # type: ignore[arg-type]
-            since_tuple_id=ep.since_tuple_id, since_at=ep.since_at, direction=ep.direction,
-            statistic=ep.statistic, residuals=ep.residuals, offset_s=ep.offset_s,
-            offset_x=ep.offset_x, unit=unit, alarms=ep.alarms,
-            actions=[sc.DriftAction.model_validate(a) for a in ep.actions],
-            message=" ".join(parts),
-            reference_before_id=ep.reference_before_id, reference_after_id=ep.reference_after_id,
-            resolved_at=ep.resolved_at, resolution=ep.resolution,
-            needs_operator=ep.status == "open" and ep.proposal is not None,
-            proposal=(sc.DriftProposal.model_validate(ep.proposal)
-                      if ep.status == "open" and ep.proposal is not None else None),
-        )
+        self.uow.event(session, at=at, actor=actor, kind="drift.resolved", mapping_id=mapping.id,
+                       subject="drift", subject_id=episode.id, retired=retired,
+                       message=episode.resolution)
 
     def list_drift_episodes(self, mapping_id: int, *, limit: int = 100,
                             offset: int = 0) -> list[sc.DriftEpisodePublic]:
         def work(session: Session) -> list[sc.DriftEpisodePublic]:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
-            return [self._episode_public(ep, mapping.unit)
+            return [episode_public(ep, mapping.unit)
                     for ep in repo.list_drift_episodes(session, mapping_id=mapping.id,
                                                        limit=limit, offset=offset)]
 
-        return self._read(work)
+        return self.uow.read(work)
 
     def dismiss_drift(self, episode_id: int, reason: str, *, actor: str,
                       idem: IdempotencyKey | None = None) -> sc.DriftEpisodePublic:
@@ -987,43 +445,43 @@ class CalibrationService:
             ep.status, ep.resolved_at = "dismissed", now
             ep.proposal = None
             ep.resolution = reason or "dismissed by a person"
-            self._episode_action(ep, now, "dismissed", ep.resolution)
+            episode_action(ep, now, "dismissed", ep.resolution)
             mapping.drift_monitor = md.Monitor().to_dict()
             if ep.old_before is not None:
                 repo.bump_tuples_epoch(session, mapping=mapping)
             repo.bump_revision(session, mapping=mapping, at=now)
-            self._event(session, at=now, actor=actor, kind="drift.dismissed",
-                        mapping_id=mapping.id, subject="drift", subject_id=ep.id, reason=reason)
+            self.uow.event(session, at=now, actor=actor, kind="drift.dismissed",
+                           mapping_id=mapping.id, subject="drift", subject_id=ep.id, reason=reason)
             if sensor_proposal is not None:
-                self.sensors.dismissed(session, proposal=sensor_proposal, episode_id=ep.id,
-                                       reason=reason, at=now, actor=actor)
-            return self._episode_public(ep, mapping.unit)
+                self.sensor_effects.dismissed(session, proposal=sensor_proposal, episode_id=ep.id,
+                                              reason=reason, at=now, actor=actor)
+            return episode_public(ep, mapping.unit)
 
-        return self._write(actor=actor, idem=idem, out=sc.DriftEpisodePublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.DriftEpisodePublic, work=work)
 
     def check_reference(self, mapping_id: int, raw_readings: dict[str, Any], *, actor: str,
                         idem: IdempotencyKey | None = None) -> sc.ReferenceCheckPublic:
         """The part is at the reference (x = 0): the signal should be s_ref within the noise
         band. If it is not, that is drift (an offset, measured exactly): an episode is opened
         and, under ``auto``, the reference is recorded again from these readings."""
-        self._warm(mapping_id=mapping_id)
+        self.fits.warm(mapping_id=mapping_id)
 
         def work(session: Session, now: datetime) -> sc.ReferenceCheckPublic:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, for_update=True)
-            combined, s_raw = self._combined(mapping, raw_readings)
+            combined, s_raw = combine(mapping, raw_readings)
             readings = combined.values
-            _, s_ref = self._require_reference(mapping)
-            applied = self._applied(session, mapping)
-            offset = _finite(s_raw - applied.offset_s - s_ref, "readings")
-            fn = self._fitted(session, mapping)
+            _, s_ref = require_reference(mapping)
+            applied = applied_offsets(session, mapping)
+            offset = finite(s_raw - applied.offset_s - s_ref, "readings")
+            fn = self.fits.fitted(session, mapping)
             offset_x = md.size_in_task_units(fn, offset, lo=mapping.range_lo, hi=mapping.range_hi)
             within = abs(offset) <= mapping.noise_band
             episode = None
             re_referenced = False
-            self._event(session, at=now, actor=actor, kind="reference.checked",
-                        mapping_id=mapping.id, subject="mapping", subject_id=mapping.id,
-                        s_raw=s_raw, s_ref=s_ref, offset=offset, within_noise_band=within,
-                        readings_used=combined.used)
+            self.uow.event(session, at=now, actor=actor, kind="reference.checked",
+                           mapping_id=mapping.id, subject="mapping", subject_id=mapping.id,
+                           s_raw=s_raw, s_ref=s_ref, offset=offset, within_noise_band=within,
+                           readings_used=combined.used)
             if not within:
                 open_ep = repo.open_drift_episode(session, mapping_id=mapping.id)
                 monitor = md.Monitor.from_dict(mapping.drift_monitor)
@@ -1050,19 +508,19 @@ class CalibrationService:
                                       source="reference_check")
                     else:
                         repo.bump_revision(session, mapping=mapping, at=now)
-                    self._watch_from_now(session, mapping=mapping, episode=ep)
+                    watch_from_now(session, mapping=mapping, episode=ep)
                 # auto either re-referenced or left the re-reference as the episode's proposal
                 re_referenced = mapping.drift_policy == "auto" and ep.proposal is None
                 if re_referenced:
                     mapping.drift_monitor = md.Monitor().to_dict()
-                episode = self._episode_public(ep, mapping.unit)
-            self._learn_noise(session, mapping, combined, at=now, from_request=False)
+                episode = episode_public(ep, mapping.unit)
+            learn_noise(session, mapping, combined, at=now, from_request=False)
             return sc.ReferenceCheckPublic(
                 mapping_id=mapping.id, s_raw=s_raw, s_ref=s_ref, offset=offset, offset_x=offset_x,
                 within_noise_band=within, re_referenced=re_referenced,
                 readings_used=combined.used, episode=episode, **applied.public())
 
-        return self._write(actor=actor, idem=idem, out=sc.ReferenceCheckPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.ReferenceCheckPublic, work=work)
 
     # ------------------------------------------------------------------ mappings
 
@@ -1079,22 +537,18 @@ class CalibrationService:
             out.append(sc.MappingPublic(
                 **{f: getattr(r, f) for f in CONFIG_FIELDS},
                 id=r.id,
-                channels=list(_expression(r.signal).channels),
+                channels=list(expression(r.signal).channels),
                 case="corrective_loop" if r.motion_alters_signal else "estimate",
                 reference=sc.ReferencePublic.model_validate(ref, from_attributes=True) if ref else None,
                 revision=r.revision, active_tuples=tuples.get(r.id, 0),
                 pending_steps=pending.get(r.id, 0), created_at=r.created_at,
                 updated_at=r.updated_at, deleted_at=r.deleted_at,
-                drift=self._episode_public(ep, r.unit) if ep is not None else None,
+                drift=episode_public(ep, r.unit) if ep is not None else None,
                 drift_statistic=round(md.Monitor.from_dict(r.drift_monitor).statistic, 3),
                 tolerance_source=r.tolerance_source,
                 noise_sigma=sigma, noise_sigma_source=sigma_source,
             ))
         return out
-
-    @staticmethod
-    def _config(row: m.Mapping) -> dict[str, Any]:
-        return {f: getattr(row, f) for f in CONFIG_FIELDS}
 
     @staticmethod
     def _check_range(lo: float, hi: float) -> None:
@@ -1135,15 +589,12 @@ class CalibrationService:
             row = m.Mapping(**data, revision=1, created_at=now, updated_at=now)
             session.add(row)
             session.flush()
-            session.add(m.MappingVersion(mapping_id=row.id, at=now, config=self._config_json(row)))
-            self._event(session, at=now, actor=actor, kind="mapping.created", mapping_id=row.id,
-                        subject="mapping", subject_id=row.id, config=self._config_json(row))
+            session.add(m.MappingVersion(mapping_id=row.id, at=now, config=config_of(row)))
+            self.uow.event(session, at=now, actor=actor, kind="mapping.created", mapping_id=row.id,
+                           subject="mapping", subject_id=row.id, config=config_of(row))
             return self._mapping_public(session, [row])[0]
 
-        return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
-
-    def _config_json(self, row: m.Mapping) -> dict[str, Any]:
-        return self._config(row)  # every field is a JSON primitive already
+        return self.uow.write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
 
     @staticmethod
     def _refuse_lookalikes(session: Session, *, except_id: int | None = None,
@@ -1165,16 +616,16 @@ class CalibrationService:
     def list_mappings(self, *, include_deleted: bool = False, name: str | None = None,
                       cell: str | None = None, limit: int | None = None,
                       offset: int = 0) -> list[sc.MappingPublic]:
-        return self._read(lambda s: self._mapping_public(
+        return self.uow.read(lambda s: self._mapping_public(
             s, repo.list_mappings(s, include_deleted=include_deleted, name=name, cell=cell,
                                   limit=limit, offset=offset)))
 
     def require_mapping(self, mapping_id: int) -> None:
         """A NotFound unless the mapping exists (deleted ones included: history)."""
-        self._read(lambda s: repo.get_mapping(s, mapping_id=mapping_id, include_deleted=True))
+        self.uow.read(lambda s: repo.get_mapping(s, mapping_id=mapping_id, include_deleted=True))
 
     def get_mapping(self, mapping_id: int) -> sc.MappingPublic:
-        return self._read(lambda s: self._mapping_public(
+        return self.uow.read(lambda s: self._mapping_public(
             s, [repo.get_mapping(s, mapping_id=mapping_id)])[0])
 
     def update_mapping(self, mapping_id: int, body: sc.MappingUpdate, *, actor: str,
@@ -1191,14 +642,14 @@ class CalibrationService:
             self._check_range(changes.get("range_lo", row.range_lo),
                               changes.get("range_hi", row.range_hi))
             if "signal" in changes and changes["signal"] != row.signal and row.reference_id:
-                new_channels = _expression(changes["signal"]).channels
+                new_channels = expression(changes["signal"]).channels
                 ref = repo.get_reference(session, reference_id=row.reference_id)
                 assert ref is not None
                 if set(new_channels) - set(ref.readings):
                     raise Conflict("the new signal reads channels the reference has no readings "
                                    "for: record the reference again after the change",
                                    field="signal")
-            before = self._config_json(row)
+            before = config_of(row)
             if "coordinate" in changes and "unit" not in changes:
                 changes["unit"] = sc.Coordinate(changes["coordinate"]).default_unit
             for key, value in changes.items():
@@ -1211,11 +662,11 @@ class CalibrationService:
             if "signal" in changes and row.reference_id:
                 ref = repo.get_reference(session, reference_id=row.reference_id)
                 assert ref is not None
-                row.s_ref = self._signal(row, {c: ref.readings[c] for c in
-                                               _expression(row.signal).channels})
+                row.s_ref = signal_of(row, {c: ref.readings[c] for c in
+                                            expression(row.signal).channels})
             if before["cell"] != row.cell and row.reference_id:
                 self._moved_cell(session, row, before["cell"], now=now, actor=actor)
-            after = self._config_json(row)
+            after = config_of(row)
             diff = {k: {"from": before[k], "to": after[k]} for k in after if before[k] != after[k]}
             ended: dict[str, list[int]] = {}
             pinned = [k for k in ("signal", "cell") if k in diff]
@@ -1229,12 +680,12 @@ class CalibrationService:
             if diff:
                 repo.bump_revision(session, mapping=row, at=now)
                 session.add(m.MappingVersion(mapping_id=row.id, at=now, config=after))
-                self._event(session, at=now, actor=actor, kind="mapping.updated",
-                            mapping_id=row.id, subject="mapping", subject_id=row.id, changes=diff,
-                            **ended)
+                self.uow.event(session, at=now, actor=actor, kind="mapping.updated",
+                               mapping_id=row.id, subject="mapping", subject_id=row.id, changes=diff,
+                               **ended)
             return self._mapping_public(session, [row])[0]
 
-        return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
 
     def _moved_cell(self, session: Session, row: m.Mapping, old_cell: str, *, now: datetime,
                     actor: str) -> None:
@@ -1242,15 +693,15 @@ class CalibrationService:
         position and s_ref, derived, no readings) relative to the new cell's offsets as they
         stand, so only their later changes apply."""
         ref = m.Reference(mapping_id=row.id, position=row.p_ref, readings={}, s_ref=row.s_ref,
-                          offsets=self.sensors.snapshot(session, row.cell),
+                          offsets=snapshot(session, row.cell),
                           note=f"the mapping moved from cell '{old_cell}' to '{row.cell}' "
                                "(derived, no readings)", actor=actor, recorded_at=now)
         session.add(ref)
         session.flush()
         row.reference_id = ref.id
-        self._event(session, at=now, actor=actor, kind="reference.recorded", mapping_id=row.id,
-                    subject="reference", subject_id=ref.id, position=ref.position,
-                    s_ref=ref.s_ref, offsets=ref.offsets, moved_from_cell=old_cell)
+        self.uow.event(session, at=now, actor=actor, kind="reference.recorded", mapping_id=row.id,
+                       subject="reference", subject_id=ref.id, position=ref.position,
+                       s_ref=ref.s_ref, offsets=ref.offsets, moved_from_cell=old_cell)
 
     def _end_open_work(self, session: Session, *, mapping: m.Mapping, reason: str,
                        message: str, at: datetime, actor: str) -> dict[str, list[int]]:
@@ -1265,8 +716,8 @@ class CalibrationService:
             lp.status, lp.reason, lp.message = state.status, state.reason, message
             lp.next_move = None
             lp.updated_at = lp.finished_at = at
-            self._event(session, at=at, actor=actor, kind="loop.aborted", mapping_id=mapping.id,
-                        subject="loop", subject_id=lp.id, reason=reason, message=message)
+            self.uow.event(session, at=at, actor=actor, kind="loop.aborted", mapping_id=mapping.id,
+                           subject="loop", subject_id=lp.id, reason=reason, message=message)
         attempts = repo.open_attempts(session, mapping_id=mapping.id)
         for att in attempts:
             self._cancel_open_attempt(session, mapping=mapping, row=att, message=message, at=at,
@@ -1284,9 +735,9 @@ class CalibrationService:
         row.state, row.reason = after.state, after.reason
         row.updated_at = row.finished_at = at
         self._open_steps(session, mapping=mapping, row=row, pure=after, at=at)
-        self._event(session, at=at, actor=actor, kind="attempt.cancelled", mapping_id=mapping.id,
-                    subject="attempt", subject_id=row.id, state_from=before.state,
-                    state_to=after.state, reason=message, **event_data)
+        self.uow.event(session, at=at, actor=actor, kind="attempt.cancelled", mapping_id=mapping.id,
+                       subject="attempt", subject_id=row.id, state_from=before.state,
+                       state_to=after.state, reason=message, **event_data)
 
     def expire_attempts(self, *, now: datetime | None = None) -> list[int]:
         """Cancel the attempts that have waited longer than ``attempt_timeout_hours`` since
@@ -1308,11 +759,7 @@ class CalibrationService:
                     timed_out=True)
             return [row.id for row in rows]
 
-        with _write_errors(), self.db.write() as session:
-            ids = work(session, utcnow())
-        if ids:
-            self.notifier.notify()
-        return ids
+        return self.uow.sweep(work)
 
     def delete_mapping(self, mapping_id: int, *, actor: str,
                        idem: IdempotencyKey | None = None) -> sc.MappingPublic:
@@ -1323,37 +770,37 @@ class CalibrationService:
                 message=f"the mapping '{row.name}' was deleted while this was open")
             row.deleted_at = now
             repo.bump_revision(session, mapping=row, at=now)
-            self._event(session, at=now, actor=actor, kind="mapping.deleted", mapping_id=row.id,
-                        subject="mapping", subject_id=row.id, name=row.name, **ended)
+            self.uow.event(session, at=now, actor=actor, kind="mapping.deleted", mapping_id=row.id,
+                           subject="mapping", subject_id=row.id, name=row.name, **ended)
             return self._mapping_public(session, [row])[0]
 
-        return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
 
     def record_reference(self, mapping_id: int, body: sc.ReferenceCreate, *, actor: str,
                          idem: IdempotencyKey | None = None) -> sc.MappingPublic:
         def work(session: Session, now: datetime) -> sc.MappingPublic:
             row = repo.get_mapping(session, mapping_id=mapping_id, for_update=True)
             lo, hi = row.range_lo, row.range_hi
-            combined, s_ref = self._combined(row, body.readings)
+            combined, s_ref = combine(row, body.readings)
             ref = m.Reference(mapping_id=row.id, position=body.position,
                               readings=combined.values, readings_used=combined.used,
                               noise_sigma=combined.sigma_one, s_ref=s_ref,
-                              offsets=self.sensors.snapshot(session, row.cell), note=body.note,
+                              offsets=snapshot(session, row.cell), note=body.note,
                               actor=actor, recorded_at=now)
             session.add(ref)
             session.flush()
             previous = {"position": row.p_ref, "s_ref": row.s_ref}
             row.p_ref, row.s_ref, row.reference_id = body.position, s_ref, ref.id
             repo.bump_revision(session, mapping=row, at=now)
-            self._event(session, at=now, actor=actor, kind="reference.recorded",
-                        mapping_id=row.id, subject="reference", subject_id=ref.id,
-                        position=body.position, s_ref=s_ref, readings=combined.values,
-                        readings_used=combined.used, noise_sigma=combined.sigma_one,
-                        previous=previous, range=[lo, hi])
-            self._learn_noise(session, row, combined, at=now, from_request=False)
+            self.uow.event(session, at=now, actor=actor, kind="reference.recorded",
+                           mapping_id=row.id, subject="reference", subject_id=ref.id,
+                           position=body.position, s_ref=s_ref, readings=combined.values,
+                           readings_used=combined.used, noise_sigma=combined.sigma_one,
+                           previous=previous, range=[lo, hi])
+            learn_noise(session, row, combined, at=now, from_request=False)
             return self._mapping_public(session, [row])[0]
 
-        return self._write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.MappingPublic, work=work)
 
     def list_references(self, mapping_id: int, *, limit: int | None = None,
                         offset: int = 0) -> list[sc.ReferencePublic]:
@@ -1363,21 +810,21 @@ class CalibrationService:
                     for r in repo.list_references(session, mapping_id=mapping_id, limit=limit,
                                                   offset=offset)]
 
-        return self._read(work)
+        return self.uow.read(work)
 
     # ------------------------------------------------------------------ estimates
 
     def _estimate(self, session: Session, mapping: m.Mapping, readings: dict[str, Any],
                   source: str = "estimate") -> tuple[sc.EstimatePublic, mr.CombinedReadings]:
-        combined, s_raw = self._combined(mapping, readings)
-        self._saw(mapping, combined.values, source)  # also before the first reference exists
-        p_ref, s_ref = self._require_reference(mapping)
-        applied = self._applied(session, mapping)
-        s = _finite(s_raw - applied.offset_s - s_ref, "readings")
-        fn = self._fitted(session, mapping)
+        combined, s_raw = combine(mapping, readings)
+        self.seen.saw(mapping, combined.values, source)  # also before the first reference exists
+        p_ref, s_ref = require_reference(mapping)
+        applied = applied_offsets(session, mapping)
+        s = finite(s_raw - applied.offset_s - s_ref, "readings")
+        fn = self.fits.fitted(session, mapping)
         est = method.estimate(fn, s, noise_band=mapping.noise_band, lo=mapping.range_lo,
                               hi=mapping.range_hi)
-        advice = self._advice(mapping, fn, est.x_est, combined)
+        advice = readings_advice(mapping, fn, est.x_est, combined)
         return sc.EstimatePublic(
             mapping_id=mapping.id, s_raw=s_raw, s=s, change_detected=est.change_detected,
             x_est=est.x_est, p_est=p_ref + est.x_est, clamped=est.clamped,
@@ -1389,7 +836,7 @@ class CalibrationService:
         ), combined
 
     def estimate(self, mapping_id: int, readings: dict[str, Any]) -> sc.EstimatePublic:
-        return self._read(lambda s: self._estimate(
+        return self.uow.read(lambda s: self._estimate(
             s, repo.get_mapping(s, mapping_id=mapping_id), readings)[0])
 
     # ------------------------------------------------------------------ attempts (Case 1)
@@ -1426,11 +873,11 @@ class CalibrationService:
 
     def start_attempt(self, mapping_id: int, readings: dict[str, Any], *, actor: str,
                       idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
-        self._warm(mapping_id=mapping_id)
+        self.fits.warm(mapping_id=mapping_id)
 
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
             mapping = repo.get_mapping(session, mapping_id=mapping_id)
-            self._require_case(mapping, loop=False)
+            require_case(mapping, loop=False)
             est, combined = self._estimate(session, mapping, readings, "attempt")
             pure = method.start_attempt(est.x_est, est.s,
                                         check_by_person=mapping.check_by == "person")
@@ -1447,21 +894,21 @@ class CalibrationService:
             session.add(row)
             session.flush()
             self._open_steps(session, mapping=mapping, row=row, pure=pure, at=now)
-            self._event(session, at=now, actor=actor, kind="attempt.started",
-                        mapping_id=mapping.id, subject="attempt", subject_id=row.id,
-                        x_est=est.x_est, s=est.s, clamped=est.clamped,
-                        change_detected=est.change_detected, readings_used=est.readings_used,
-                        readings_advised=est.readings_advised)
-            self._learn_noise(session, mapping, combined, at=now)
+            self.uow.event(session, at=now, actor=actor, kind="attempt.started",
+                           mapping_id=mapping.id, subject="attempt", subject_id=row.id,
+                           x_est=est.x_est, s=est.s, clamped=est.clamped,
+                           change_detected=est.change_detected, readings_used=est.readings_used,
+                           readings_advised=est.readings_advised)
+            learn_noise(session, mapping, combined, at=now)
             session.flush()
             session.refresh(row)
             return self._attempt_public(session, row).model_copy(
                 update={"ignored_channels": list(combined.ignored)})
 
-        return self._write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
 
     def get_attempt(self, attempt_id: int) -> sc.AttemptPublic:
-        return self._read(lambda s: self._attempt_public(
+        return self.uow.read(lambda s: self._attempt_public(
             s, repo.get_attempt(s, attempt_id=attempt_id)))
 
     def list_attempts(self, mapping_id: int, *, state: str | None, limit: int,
@@ -1472,7 +919,7 @@ class CalibrationService:
                                       offset=offset)
             return [self._attempt_public(session, r) for r in rows]
 
-        return self._read(work)
+        return self.uow.read(work)
 
     def _open_steps(self, session: Session, *, mapping: m.Mapping, row: m.Attempt,
                     pure: method.Attempt, at: datetime) -> None:
@@ -1493,7 +940,7 @@ class CalibrationService:
         action: Callable[[m.Mapping, m.Attempt, method.Attempt, float], method.Attempt],
         answer: str, **event_data: Any,
     ) -> sc.AttemptPublic:
-        self._warm(attempt_id=attempt_id)
+        self.fits.warm(attempt_id=attempt_id)
 
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
             row = repo.get_attempt(session, attempt_id=attempt_id, for_update=True)
@@ -1517,9 +964,9 @@ class CalibrationService:
             if after.state in method.TERMINAL:
                 row.finished_at = now
             self._open_steps(session, mapping=mapping, row=row, pure=after, at=now)
-            self._event(session, at=now, actor=actor, kind=kind, mapping_id=mapping.id,
-                        subject="attempt", subject_id=row.id, state_from=before.state,
-                        state_to=after.state, **event_data)
+            self.uow.event(session, at=now, actor=actor, kind=kind, mapping_id=mapping.id,
+                           subject="attempt", subject_id=row.id, state_from=before.state,
+                           state_to=after.state, **event_data)
             learned = after.learned_tuple
             if learned is not None and before.learned_tuple is None:
                 x, s, source = learned
@@ -1527,28 +974,28 @@ class CalibrationService:
                     raise Conflict(f"mapping {mapping.id} was deleted; nothing can be learned")
                 problem = method.outside_range(x, mapping.range_lo, mapping.range_hi)
                 if problem is not None:
-                    raise Invalid(f"x_est {_fmt(row.x_est, mapping.unit)} with the measured "
+                    raise Invalid(f"x_est {fmt(row.x_est, mapping.unit)} with the measured "
                                   f"offset: {problem}", field="measured_offset")
-                fn_before = self._fitted(session, mapping)
+                fn_before = self.fits.fitted(session, mapping)
                 # a right guess without a measured offset is interval information: the truth
                 # lay within the tolerance of x_est (no self-confirmation as an exact point)
                 uncertainty = mapping.tolerance if after.censored else 0.0
-                t = self._add_tuple(session, mapping=mapping, x=x, s=s, source=source, at=now,
-                                    actor=actor, attempt_id=row.id, measured_with=ref,
-                                    x_uncertainty=uncertainty)
+                t = add_tuple(session, mapping=mapping, x=x, s=s, source=source, at=now,
+                              actor=actor, attempt_id=row.id, measured_with=ref,
+                              x_uncertainty=uncertainty)
                 session.flush()
                 repo.bump_revision(session, mapping=mapping, at=now)
-                self._event(session, at=now, actor=actor, kind="tuple.added",
-                            mapping_id=mapping.id, subject="tuple", subject_id=t.id, x=t.x,
-                            s=t.s, x_uncertainty=t.x_uncertainty, source=source,
-                            attempt_id=row.id)
+                self.uow.event(session, at=now, actor=actor, kind="tuple.added",
+                               mapping_id=mapping.id, subject="tuple", subject_id=t.id, x=t.x,
+                               s=t.s, x_uncertainty=t.x_uncertainty, source=source,
+                               attempt_id=row.id)
                 self._watch_drift(session, mapping=mapping, fn_before=fn_before, tuple_row=t,
                                   informative=not after.censored, at=now, actor=actor)
             session.flush()
             session.refresh(row)
             return self._attempt_public(session, row)
 
-        return self._write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
 
     def check_attempt(self, attempt_id: int, body: sc.AttemptCheck, *, actor: str,
                       idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
@@ -1577,10 +1024,10 @@ class CalibrationService:
                         idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
         def action(mapping: m.Mapping, row: m.Attempt, a: method.Attempt,
                    p_ref: float) -> method.Attempt:
-            found_x = _finite(body.position - p_ref, "position")
+            found_x = finite(body.position - p_ref, "position")
             if not mapping.range_lo <= found_x <= mapping.range_hi:
                 raise Invalid(
-                    f"position {body.position} is {_fmt(found_x, mapping.unit)} from the "
+                    f"position {body.position} is {fmt(found_x, mapping.unit)} from the "
                     f"reference, outside the range [{mapping.range_lo}, {mapping.range_hi}]",
                     field="position")
             new = method.report_position(a, found_x, confirm_required=mapping.confirm_positions)
@@ -1613,7 +1060,7 @@ class CalibrationService:
 
     def pending_steps(self, mapping_id: int | None, *, limit: int | None = None,
                       offset: int = 0) -> list[sc.GuidanceStepPublic]:
-        return self._read(lambda s: [
+        return self.uow.read(lambda s: [
             sc.GuidanceStepPublic.model_validate(st, from_attributes=True)
             for st in repo.pending_steps(s, mapping_id=mapping_id, limit=limit, offset=offset)])
 
@@ -1623,12 +1070,6 @@ class CalibrationService:
     def _loop_config(mapping: m.Mapping) -> method.LoopConfig:
         return method.LoopConfig(noise_band=mapping.noise_band, lo=mapping.range_lo,
                                  hi=mapping.range_hi, max_steps=mapping.max_loop_steps)
-
-    def _inverse(self, session: Session, mapping: m.Mapping) -> Callable[[float], float]:
-        fn = self._fitted(session, mapping)
-        lo, hi = mapping.range_lo, mapping.range_hi
-        span = hi - lo
-        return lambda s: float(fn.inverse(s, lo - span, hi + span))
 
     def _loop_public(self, session: Session, row: m.CorrectiveLoop) -> sc.LoopPublic:
         learned = repo.loop_tuple_counts(session, loop_ids=[row.id]).get(row.id, 0)
@@ -1667,35 +1108,35 @@ class CalibrationService:
                                method=step.method, at=at))
         if state.status != method.LoopStatus.RUNNING:
             row.finished_at = at
-            self._event(session, at=at, actor=actor, kind=f"loop.{state.status}",
-                        mapping_id=mapping.id, subject="loop", subject_id=row.id,
-                        moves=row.moves, reason=state.reason, message=state.message)
+            self.uow.event(session, at=at, actor=actor, kind=f"loop.{state.status}",
+                           mapping_id=mapping.id, subject="loop", subject_id=row.id,
+                           moves=row.moves, reason=state.reason, message=state.message)
         if state.status == method.LoopStatus.ALIGNED:
             # the residual f_est⁻¹(s_k) of the final reading corrects C (the f_est the loop
             # used); the initial line is a guess, not an estimate: no correction from it
-            fn_before = self._fitted(session, mapping)
+            fn_before = self.fits.fitted(session, mapping)
             # the unwinding bounds the residual correction and drops tuples outside the range
             unwound = method.unwind(state, self._loop_config(mapping),
-                                    None if fn_before.initial else self._inverse(session, mapping))
+                                    None if fn_before.initial else self.fits.inverse(session, mapping))
             row.unwinding = unwound.to_dict()
             ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
-            added = [self._add_tuple(session, mapping=mapping, x=x, s=s_j,
-                                     source="corrective_loop", at=at, actor=actor,
-                                     loop_id=row.id, measured_with=ref)
+            added = [add_tuple(session, mapping=mapping, x=x, s=s_j,
+                               source="corrective_loop", at=at, actor=actor,
+                               loop_id=row.id, measured_with=ref)
                      for x, s_j in unwound.tuples]
-            self._event(session, at=at, actor=actor, kind="loop.unwound", mapping_id=mapping.id,
-                        subject="loop", subject_id=row.id, root=unwound.root,
-                        root_method=unwound.root_method, root_reason=unwound.root_reason,
-                        residual=unwound.residual, tuples=len(unwound.tuples),
-                        dropped=len(unwound.dropped),
-                        dropped_reasons=[d.reason for d in unwound.dropped])
+            self.uow.event(session, at=at, actor=actor, kind="loop.unwound", mapping_id=mapping.id,
+                           subject="loop", subject_id=row.id, root=unwound.root,
+                           root_method=unwound.root_method, root_reason=unwound.root_reason,
+                           residual=unwound.residual, tuples=len(unwound.tuples),
+                           dropped=len(unwound.dropped),
+                           dropped_reasons=[d.reason for d in unwound.dropped])
             if added:
                 session.flush()
                 repo.bump_revision(session, mapping=mapping, at=at)
-                self._event(session, at=at, actor=actor, kind="tuple.added",
-                            mapping_id=mapping.id, subject="loop", subject_id=row.id,
-                            source="corrective_loop", count=len(added),
-                            tuples=[[t.x, t.s] for t in added])
+                self.uow.event(session, at=at, actor=actor, kind="tuple.added",
+                               mapping_id=mapping.id, subject="loop", subject_id=row.id,
+                               source="corrective_loop", count=len(added),
+                               tuples=[[t.x, t.s] for t in added])
                 # one residual per loop: its tuples share one root, they are not independent
                 self._watch_drift(session, mapping=mapping, fn_before=fn_before,
                                   tuple_row=added[0], informative=True, at=at, actor=actor)
@@ -1706,19 +1147,19 @@ class CalibrationService:
 
     def start_loop(self, mapping_id: int, raw_readings: dict[str, Any], *, actor: str,
                    idem: IdempotencyKey | None = None) -> sc.LoopPublic:
-        self._warm(mapping_id=mapping_id)
+        self.fits.warm(mapping_id=mapping_id)
 
         def work(session: Session, now: datetime) -> sc.LoopPublic:
             mapping = repo.get_mapping(session, mapping_id=mapping_id)
-            self._require_case(mapping, loop=True)
-            combined, s_raw = self._combined(mapping, raw_readings)
+            require_case(mapping, loop=True)
+            combined, s_raw = combine(mapping, raw_readings)
             readings = combined.values
-            self._saw(mapping, readings, "corrective_loop")
-            _, s_ref = self._require_reference(mapping)
+            self.seen.saw(mapping, readings, "corrective_loop")
+            _, s_ref = require_reference(mapping)
             # the offsets are pinned for the whole loop: its Secant steps see one signal
-            applied = self._applied(session, mapping)
-            s0 = _finite(s_raw - applied.offset_s - s_ref, "readings")
-            step = method.start_loop(s0, self._inverse(session, mapping),
+            applied = applied_offsets(session, mapping)
+            s0 = finite(s_raw - applied.offset_s - s_ref, "readings")
+            step = method.start_loop(s0, self.fits.inverse(session, mapping),
                                      self._loop_config(mapping))
             row = m.CorrectiveLoop(mapping_id=mapping.id, status=step.state.status, state={},
                                    number=repo.next_number(session, mapping_id=mapping.id,
@@ -1728,22 +1169,22 @@ class CalibrationService:
                                    updated_at=now)
             session.add(row)
             session.flush()
-            self._event(session, at=now, actor=actor, kind="loop.started", mapping_id=mapping.id,
-                        subject="loop", subject_id=row.id, s=s0, move=step.move)
+            self.uow.event(session, at=now, actor=actor, kind="loop.started", mapping_id=mapping.id,
+                           subject="loop", subject_id=row.id, s=s0, move=step.move)
             self._apply_loop_step(session, mapping=mapping, row=row, step=step, s=s0,
                                   readings=readings, correction=0.0, at=now, actor=actor,
                                   readings_used=combined.used)
-            self._learn_noise(session, mapping, combined, at=now)
+            learn_noise(session, mapping, combined, at=now)
             session.flush()
             session.refresh(row)
             return self._loop_public(session, row).model_copy(
                 update={"ignored_channels": list(combined.ignored)})
 
-        return self._write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
 
     def observe_loop(self, loop_id: int, raw_readings: dict[str, Any], *, after_move: int,
                      actor: str, idem: IdempotencyKey | None = None) -> sc.LoopPublic:
-        self._warm(loop_id=loop_id)
+        self.fits.warm(loop_id=loop_id)
 
         def work(session: Session, now: datetime) -> sc.LoopPublic:
             row = repo.get_loop(session, loop_id=loop_id, for_update=True)
@@ -1763,15 +1204,15 @@ class CalibrationService:
                     f"{row.moves + 1}", field="after_move")
             ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
             s_ref = ref.s_ref if ref else 0.0
-            combined, s_raw = self._combined(mapping, raw_readings)
+            combined, s_raw = combine(mapping, raw_readings)
             readings = combined.values
             offset_s = Applied.from_json(row.offsets, row.reference_id).offset_s
-            s = _finite(s_raw - offset_s - s_ref, "readings")
-            self._saw(mapping, readings, "corrective_loop")
+            s = finite(s_raw - offset_s - s_ref, "readings")
+            self.seen.saw(mapping, readings, "corrective_loop")
             correction = sum(st.move or 0.0 for st in row.steps)
             state = method.LoopState.from_dict(row.state)
             try:
-                step = method.observe(state, s, self._inverse(session, mapping),
+                step = method.observe(state, s, self.fits.inverse(session, mapping),
                                       self._loop_config(mapping))
             except method.TransitionError as exc:
                 raise Conflict(str(exc)) from None
@@ -1780,13 +1221,13 @@ class CalibrationService:
                                   readings=readings, correction=correction, at=now, actor=actor,
                                   readings_used=combined.used)
             if mapping.deleted_at is None:
-                self._learn_noise(session, mapping, combined, at=now)
+                learn_noise(session, mapping, combined, at=now)
             session.flush()
             session.refresh(row)
             return self._loop_public(session, row).model_copy(
                 update={"ignored_channels": list(combined.ignored)})
 
-        return self._write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
 
     def abort_loop(self, loop_id: int, reason: str, *, actor: str,
                    idem: IdempotencyKey | None = None) -> sc.LoopPublic:
@@ -1801,17 +1242,17 @@ class CalibrationService:
             row.message = reason or state.message
             row.next_move = None
             row.updated_at = row.finished_at = now
-            self._event(session, at=now, actor=actor, kind="loop.aborted",
-                        mapping_id=row.mapping_id, subject="loop", subject_id=row.id,
-                        reason=reason)
+            self.uow.event(session, at=now, actor=actor, kind="loop.aborted",
+                           mapping_id=row.mapping_id, subject="loop", subject_id=row.id,
+                           reason=reason)
             session.flush()
             session.refresh(row)
             return self._loop_public(session, row)
 
-        return self._write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
 
     def get_loop(self, loop_id: int) -> sc.LoopPublic:
-        return self._read(lambda s: self._loop_public(s, repo.get_loop(s, loop_id=loop_id)))
+        return self.uow.read(lambda s: self._loop_public(s, repo.get_loop(s, loop_id=loop_id)))
 
     def list_loops(self, mapping_id: int, *, status: str | None, limit: int,
                    offset: int) -> list[sc.LoopPublic]:
@@ -1821,7 +1262,7 @@ class CalibrationService:
                                    offset=offset)
             return [self._loop_public(session, r) for r in rows]
 
-        return self._read(work)
+        return self.uow.read(work)
 
     # ------------------------------------------------------------------ tuples
 
@@ -1835,7 +1276,7 @@ class CalibrationService:
                                     offset=offset)
             return [sc.TuplePublic.model_validate(r, from_attributes=True) for r in rows]
 
-        return self._read(work)
+        return self.uow.read(work)
 
     def import_tuples(self, mapping_id: int, body: sc.TupleImport, *, actor: str,
                       idem: IdempotencyKey | None = None) -> sc.TupleImportResult:
@@ -1843,7 +1284,7 @@ class CalibrationService:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, for_update=True)
             values: list[tuple[float, float, float, str]] = []
             errors: list[tuple[str, str]] = []
-            applied = self._applied(session, mapping)   # the same for every tuple
+            applied = applied_offsets(session, mapping)   # the same for every tuple
             for i, item in enumerate(body.tuples):
                 try:
                     values.append(self._seed_value(mapping, item, f"tuples.{i}", applied))
@@ -1859,18 +1300,18 @@ class CalibrationService:
                                            already_stored=(round(x, 9), round(s, 9)) in stored)
                            for x, s, u, note in values]
                 return sc.TupleImportResult(imported=0, dry_run=True, tuples=[], preview=preview)
-            rows = [self._add_tuple(session, mapping=mapping, x=x, s=s, source="seed", at=now,
-                                    actor=actor, note=note, x_uncertainty=u)
+            rows = [add_tuple(session, mapping=mapping, x=x, s=s, source="seed", at=now,
+                              actor=actor, note=note, x_uncertainty=u)
                     for x, s, u, note in values]
             session.flush()
             out = [sc.TuplePublic.model_validate(r, from_attributes=True) for r in rows]
             repo.bump_revision(session, mapping=mapping, at=now)
-            self._event(session, at=now, actor=actor, kind="tuple.imported",
-                        mapping_id=mapping.id, subject="mapping", subject_id=mapping.id,
-                        count=len(rows), ids=[r.id for r in rows])
+            self.uow.event(session, at=now, actor=actor, kind="tuple.imported",
+                           mapping_id=mapping.id, subject="mapping", subject_id=mapping.id,
+                           count=len(rows), ids=[r.id for r in rows])
             return sc.TupleImportResult(imported=len(rows), dry_run=False, tuples=out)
 
-        return self._write(actor=actor, idem=idem, out=sc.TupleImportResult, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.TupleImportResult, work=work)
 
     def _seed_value(self, mapping: m.Mapping, item: sc.TupleCreate, where: str,
                     applied: Applied) -> tuple[float, float, float, str]:
@@ -1886,7 +1327,7 @@ class CalibrationService:
             if mapping.s_ref is None:
                 raise Invalid("raw readings need a recorded reference; give s instead",
                               field=f"{where}.readings")
-            s = (self._combined(mapping, item.readings, f"{where}.readings")[1]
+            s = (combine(mapping, item.readings, f"{where}.readings")[1]
                  - applied.offset_s - mapping.s_ref)
         else:
             assert item.s is not None
@@ -1895,7 +1336,7 @@ class CalibrationService:
         if item.x_uncertainty > span:
             raise Invalid(f"x_uncertainty {item.x_uncertainty:g} is larger than the range span "
                           f"{span:g}", field=f"{where}.x_uncertainty")
-        return item.x, _finite(s, f"{where}.s"), item.x_uncertainty, item.note
+        return item.x, finite(s, f"{where}.s"), item.x_uncertainty, item.note
 
     def set_tuple_active(self, tuple_id: int, *, active: bool, reason: str, actor: str,
                          idem: IdempotencyKey | None = None) -> sc.TuplePublic:
@@ -1910,13 +1351,13 @@ class CalibrationService:
                                             reason=reason, actor=actor))
             repo.bump_tuples_epoch(session, mapping=mapping)
             repo.bump_revision(session, mapping=mapping, at=now)
-            self._event(session, at=now, actor=actor,
-                        kind="tuple.restored" if active else "tuple.discarded",
-                        mapping_id=mapping.id, subject="tuple", subject_id=row.id,
-                        x=row.x, s=row.s, source=row.source, reason=reason)
+            self.uow.event(session, at=now, actor=actor,
+                           kind="tuple.restored" if active else "tuple.discarded",
+                           mapping_id=mapping.id, subject="tuple", subject_id=row.id,
+                           x=row.x, s=row.s, source=row.source, reason=reason)
             return sc.TuplePublic.model_validate(row, from_attributes=True)
 
-        return self._write(actor=actor, idem=idem, out=sc.TuplePublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.TuplePublic, work=work)
 
     # ------------------------------------------------------------------ the change function
 
@@ -1926,8 +1367,8 @@ class CalibrationService:
             mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
             if at is None:
                 when = utcnow()
-                cfg = self._config(mapping)
-                fn = self._fitted(session, mapping)
+                cfg = config_of(mapping)
+                fn = self.fits.fitted(session, mapping)
             else:
                 when = at
                 cfg = repo.config_at(session, mapping_id=mapping.id, at=at)
@@ -1945,10 +1386,10 @@ class CalibrationService:
                                window=cfg.get("drift_window"),                  # have no policy
                                half_life=cfg.get("drift_half_life"), old_before=old_before,
                                old_weight=old_weight))
-                fn = _fit(xs, ss, weights, kind=cfg["estimator"],
-                          initial_slope=cfg["initial_slope"],
-                          domain=(cfg["range_lo"], cfg["range_hi"]), x_uncertainty=us,
-                          noise_sigma=fit_noise_sigma(mapping))
+                fn = fit(xs, ss, weights, kind=cfg["estimator"],
+                         initial_slope=cfg["initial_slope"],
+                         domain=(cfg["range_lo"], cfg["range_hi"]), x_uncertainty=us,
+                         noise_sigma=fit_noise_sigma(mapping))
             lo, hi = cfg["range_lo"], cfg["range_hi"]
             curve = method.sample(fn, lo, hi, points)
             err = method.expected_error_in_range(fn, curve["s_inv"], cfg["noise_band"], lo, hi)
@@ -1966,10 +1407,10 @@ class CalibrationService:
                                         s=curve["s_inv"].tolist()),
                 signal_span=cover.span,
                 noise_band_share=cover.share if math.isfinite(cover.share) else None,
-                no_change=cover.no_change, warning=_band_warning(cover, cfg["noise_band"], unit),
+                no_change=cover.no_change, warning=band_warning(cover, cfg["noise_band"], unit),
             )
 
-        return self._read(work)
+        return self.uow.read(work)
 
     # ------------------------------------------------------------------ history
 
@@ -1984,17 +1425,17 @@ class CalibrationService:
                                     tokens=tokens)
             return [sc.EventPublic.model_validate(r, from_attributes=True) for r in rows]
 
-        return self._read(work)
+        return self.uow.read(work)
 
     def last_event_id(self) -> int:
-        return self._read(lambda s: repo.last_event_id(s))  # type: ignore[arg-type,return-value]
+        return self.uow.read(lambda s: repo.last_event_id(s))  # type: ignore[arg-type,return-value]
 
     def _verdict(self, session: Session, mapping: m.Mapping, kind: str,
                  success: list[bool]) -> sc.VerdictPublic:
         """Is the mapping good enough (method/verdict.py): its function as it stands now, the
         last attempt's readings advice, an open drift episode."""
         lo, hi = mapping.range_lo, mapping.range_hi
-        fn = self._fitted(session, mapping)
+        fn = self.fits.fitted(session, mapping)
         cover = method.band_coverage(fn, lo, hi, mapping.noise_band)
         used = advised = None
         if kind == "attempt":
@@ -2052,7 +1493,7 @@ class CalibrationService:
                 verdict=self._verdict(session, mapping, kind, [o.success for o in outcomes]),
             )
 
-        return self._read(work)
+        return self.uow.read(work)
 
     # ------------------------------------------------------------------ tokens
 
@@ -2070,16 +1511,16 @@ class CalibrationService:
                              created_at=now)
             session.add(row)
             session.flush()
-            self._event(session, at=now, actor=actor, kind="token.created", mapping_id=None,
-                        subject="token", subject_id=row.id, name=row.name, role=row.role)
+            self.uow.event(session, at=now, actor=actor, kind="token.created", mapping_id=None,
+                           subject="token", subject_id=row.id, name=row.name, role=row.role)
             return sc.TokenCreated(id=row.id, name=row.name, role=row.role,
                                    created_at=row.created_at, revoked_at=None, token=plain)
 
-        return self._write(actor=actor, idem=None, out=sc.TokenCreated, work=work)
+        return self.uow.write(actor=actor, idem=None, out=sc.TokenCreated, work=work)
 
     def list_tokens(self, *, limit: int | None = None, offset: int = 0) -> list[sc.TokenPublic]:
-        return self._read(lambda s: [sc.TokenPublic.model_validate(t, from_attributes=True)
-                                     for t in repo.list_tokens(s, limit=limit, offset=offset)])
+        return self.uow.read(lambda s: [sc.TokenPublic.model_validate(t, from_attributes=True)
+                                        for t in repo.list_tokens(s, limit=limit, offset=offset)])
 
     def revoke_token(self, token_id: int, *, actor: str) -> sc.TokenPublic:
         def work(session: Session, now: datetime) -> sc.TokenPublic:
@@ -2088,21 +1529,21 @@ class CalibrationService:
                 raise NotFound(f"token {token_id} does not exist", field="token_id")
             if row.revoked_at is None:
                 row.revoked_at = now
-                self._event(session, at=now, actor=actor, kind="token.revoked", mapping_id=None,
-                            subject="token", subject_id=row.id, name=row.name)
+                self.uow.event(session, at=now, actor=actor, kind="token.revoked", mapping_id=None,
+                               subject="token", subject_id=row.id, name=row.name)
             return sc.TokenPublic.model_validate(row, from_attributes=True)
 
-        return self._write(actor=actor, idem=None, out=sc.TokenPublic, work=work)
+        return self.uow.write(actor=actor, idem=None, out=sc.TokenPublic, work=work)
 
     def authenticate(self, token: str) -> m.ApiToken | None:
         def work(session: Session) -> m.ApiToken | None:
             row = repo.find_token(session, token_hash=hash_token(token))
             return row if row is not None and row.revoked_at is None else None
 
-        return self._read(work)  # type: ignore[arg-type,return-value]
+        return self.uow.read(work)  # type: ignore[arg-type,return-value]
 
     def active_token_count(self) -> int:
-        return self._read(lambda s: repo.count_active_tokens(s))  # type: ignore[arg-type,return-value]
+        return self.uow.read(lambda s: repo.count_active_tokens(s))  # type: ignore[arg-type,return-value]
 
 
 def hash_token(token: str) -> str:
@@ -2125,13 +1566,13 @@ def _person_prompt(mapping: m.Mapping, row: m.Attempt, a: method.Attempt) -> str
     kind = _step_kind(a)
     if kind == "check":
         return (f"{mapping.name}: the robot moved to the estimated position "
-                f"({_fmt(row.x_est, unit)} from the reference). Is the gripper over the part? "
+                f"({fmt(row.x_est, unit)} from the reference). Is the gripper over the part? "
                 "Answer Yes, or No to guide it by hand.")
     if kind == "guide":
         return (f"{mapping.name}: the estimate was wrong. Jog the robot onto the part, then "
                 "press Confirm.")
     if kind == "confirm":
-        where = _fmt(a.found_x or 0.0, unit)
+        where = fmt(a.found_x or 0.0, unit)
         return (f"{mapping.name}: the robot reports the part at {where} from the reference. "
                 "Is the gripper over the part? Confirm to learn it, or Reject.")
     return ""

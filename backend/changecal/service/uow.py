@@ -1,0 +1,202 @@
+"""The unit of work every domain of the service runs its operations on: one read or one write
+transaction, the stored answer a retried ``Idempotency-Key`` gets back, the event-log entry of
+a change, and the notice to the live streams once a write has committed.
+
+A write runs in one transaction together with its events and, when the request carried an
+``Idempotency-Key``, the answer a retry gets back. ``transaction()`` makes several writes one
+(``changecal.cellfile`` applies a file of mappings whole or not at all).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Any, TypeVar
+
+from pydantic import BaseModel
+from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.orm import Session
+from sqlalchemy.orm.exc import StaleDataError
+
+from changecal import models as m
+from changecal import repository as repo
+from changecal.config import Settings
+from changecal.db import Database, WriterQueueTimeout
+from changecal.errors import Conflict, Invalid, Unavailable
+from changecal.events import Notifier
+from changecal.models import utcnow
+
+T = TypeVar("T", bound=BaseModel)
+R = TypeVar("R")
+
+#: The transaction of ``UnitOfWork.transaction`` (its unit of work, session and time), while
+#: one runs in this thread: every write made inside joins it.
+_TRANSACTION: ContextVar[tuple[int, Session, datetime] | None] = ContextVar("_TRANSACTION",
+                                                                            default=None)
+
+
+@dataclass(frozen=True)
+class IdempotencyKey:
+    """The ``Idempotency-Key`` of a POST and a fingerprint of the request it came with."""
+
+    key: str
+    fingerprint: str
+
+    @classmethod
+    def of(cls, key: str, method_: str, path: str, body: bytes) -> IdempotencyKey:
+        digest = hashlib.sha256(b"\0".join([method_.encode(), path.encode(), body])).hexdigest()
+        return cls(key=key, fingerprint=digest)
+
+
+@contextmanager
+def unavailable_on_db_error() -> Iterator[None]:
+    """An unreachable or locked database is a 503 with a retry hint, never a 500."""
+    try:
+        yield
+    except OperationalError as exc:
+        raise Unavailable(f"the database is unavailable ({type(exc.orig).__name__}); retry "
+                          "in a moment") from None
+
+
+@contextmanager
+def write_errors() -> Iterator[None]:
+    """A write's database failures as the API's errors: unreachable or locked (503), too many
+    writers queued (503), a change made at the same moment (409)."""
+    try:
+        with unavailable_on_db_error():
+            yield
+    except WriterQueueTimeout:
+        raise Unavailable("the database is busy: too many writers are queued; retry in a "
+                          "moment") from None
+    except StaleDataError:
+        raise Conflict("another client changed this at the same moment; read it and "
+                       "retry") from None
+    except IntegrityError:
+        raise Conflict("the change conflicts with one made at the same moment; retry") from None
+
+
+def event(session: Session, *, at: datetime, actor: str, kind: str, mapping_id: int | None,
+          subject: str, subject_id: int | None, **data: Any) -> None:
+    """One entry of the event log, in the transaction of the change it records."""
+    repo.add_event(session, at=at, actor=actor, kind=kind, mapping_id=mapping_id,
+                   subject=subject, subject_id=subject_id, data=data)
+
+
+class UnitOfWork:
+    """Transactions, idempotent replay, events and notices of one service."""
+
+    def __init__(self, db: Database, settings: Settings, notifier: Notifier) -> None:
+        self.db = db
+        self.settings = settings
+        self.notifier = notifier
+        self._last_purge = datetime.min.replace(tzinfo=UTC)
+
+    event = staticmethod(event)
+
+    def write(
+        self,
+        *,
+        actor: str,
+        idem: IdempotencyKey | None,
+        out: type[T],
+        work: Callable[[Session, datetime], T],
+    ) -> T:
+        """Run ``work`` in one write transaction; replay the stored answer for a retried key.
+        Inside ``transaction()`` it runs in that one (without the key: the whole is one call)."""
+        outer = _TRANSACTION.get()
+        if outer is not None and outer[0] == id(self):
+            return work(outer[1], outer[2])
+        # also the reads of a stored answer: an unreachable database is a 503, not a 500
+        with write_errors():
+            result = self._write_once(actor=actor, idem=idem, out=out, work=work)
+        self.notifier.notify()
+        return result
+
+    def _write_once(
+        self,
+        *,
+        actor: str,
+        idem: IdempotencyKey | None,
+        out: type[T],
+        work: Callable[[Session, datetime], T],
+    ) -> T:
+        if idem is not None:
+            with self.db.read() as session:
+                replay = self._replay(session, actor=actor, idem=idem, out=out)
+            if replay is not None:
+                return replay
+        try:
+            with self.db.write() as session:
+                if idem is not None:
+                    replay = self._replay(session, actor=actor, idem=idem, out=out)
+                    if replay is not None:
+                        return replay
+                result = work(session, utcnow())
+                if idem is not None:
+                    self._purge_idempotency(session, now=utcnow())
+                    session.add(
+                        m.IdempotencyRecord(
+                            actor=actor, key=idem.key, method="POST", path="",
+                            request_hash=idem.fingerprint, status_code=200,
+                            response=result.model_dump(mode="json"),
+                        )
+                    )
+        except IntegrityError:
+            if idem is not None:   # the same key at the same moment: the first one's answer
+                with self.db.read() as session:
+                    replay = self._replay(session, actor=actor, idem=idem, out=out)
+                if replay is not None:
+                    return replay
+            raise
+        return result
+
+    def sweep(self, work: Callable[[Session, datetime], list[R]]) -> list[R]:
+        """A write of the service's own (no request, no stored answer): one transaction; the
+        streams are told only when it changed something (``work`` returns what it did)."""
+        with write_errors(), self.db.write() as session:
+            done = work(session, utcnow())
+        if done:
+            self.notifier.notify()
+        return done
+
+    @contextmanager
+    def transaction(self) -> Iterator[Session]:
+        """Several writes as one: every write operation called inside the block runs in this
+        one transaction (committed when the block ends, all rolled back on any error). Used by
+        ``changecal.cellfile`` to apply a file of mappings whole or not at all."""
+        if _TRANSACTION.get() is not None:
+            raise RuntimeError("transaction() does not nest")
+        with write_errors(), self.db.write() as session:
+            token = _TRANSACTION.set((id(self), session, utcnow()))
+            try:
+                yield session
+            finally:
+                _TRANSACTION.reset(token)
+        self.notifier.notify()
+
+    def _purge_idempotency(self, session: Session, *, now: datetime) -> None:
+        """Forget stored answers older than the retention (at most once a minute per process)."""
+        if (now - self._last_purge).total_seconds() < 60:
+            return
+        self._last_purge = now
+        repo.delete_idempotency_before(
+            session, before=now - timedelta(hours=self.settings.idempotency_ttl_hours))
+
+    def read(self, work: Callable[[Session], R]) -> R:
+        """Run ``work`` in one read transaction."""
+        with unavailable_on_db_error(), self.db.read() as session:
+            return work(session)
+
+    @staticmethod
+    def _replay(session: Session, *, actor: str, idem: IdempotencyKey, out: type[T]) -> T | None:
+        rec = repo.get_idempotency(session, actor=actor, key=idem.key)
+        if rec is None:
+            return None
+        if rec.request_hash != idem.fingerprint:
+            raise Invalid("Idempotency-Key was already used for a different request",
+                          field="Idempotency-Key")
+        return out.model_validate(rec.response)
