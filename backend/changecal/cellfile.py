@@ -45,6 +45,7 @@ from changecal import repository as repo
 from changecal import schemas as sc
 from changecal.errors import ChangeCalError, Conflict, Invalid
 from changecal.service import CalibrationService
+from changecal.service.mappings import check_range, check_tolerance
 
 VERSION = 1
 KIND = "mappings"
@@ -216,12 +217,12 @@ def _service_checks(body: Any) -> list[tuple[str, str]]:
     if not (_number(body.range_lo) and _number(body.range_hi)):
         return out
     try:
-        CalibrationService._check_range(body.range_lo, body.range_hi)
+        check_range(body.range_lo, body.range_hi)
     except ChangeCalError as exc:
         out.append((str(exc.field), exc.message))
     if _number(body.tolerance):
         try:
-            CalibrationService._check_tolerance(body.tolerance, body.range_lo, body.range_hi)
+            check_tolerance(body.tolerance, body.range_lo, body.range_hi)
         except ChangeCalError as exc:
             out.append((str(exc.field), exc.message))
     return out
@@ -446,7 +447,7 @@ def apply(svc: CalibrationService, body: MappingFileApplyIn, *, actor: str) -> M
     result: MappingFileResult | None = None
     try:
         with svc.transaction() as session:
-            current = svc._mapping_public(session, repo.list_mappings(session))
+            current = svc.mappings.public(session, repo.list_mappings(session))
             steps = plan(current, bodies, cells=cells, prune=body.prune,
                          mapping_id=body.mapping_id)
             plan_id = digest(steps)

@@ -14,11 +14,11 @@ from changecal import schemas as sc
 
 
 def episode_action(ep: m.DriftEpisode, at: datetime, action: str, message: str) -> None:
+    """One more entry in the episode's log of what was done (``actions``)."""
     ep.actions = [*ep.actions, {"at": at.isoformat(), "action": action, "message": message}]
 
 
-def watch_from_now(session: Session, *, mapping: m.Mapping,
-                   episode: m.DriftEpisode) -> None:
+def watch_from_now(session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode) -> None:
     """The episode changed something (or was opened): from now on only tuples learned
     after this moment count towards its resolution."""
     session.flush()
@@ -27,6 +27,7 @@ def watch_from_now(session: Session, *, mapping: m.Mapping,
 
 
 def since_at(session: Session, since_tuple_id: int | None) -> datetime | None:
+    """When the tuple a drift began with was learned (None: no such tuple)."""
     if since_tuple_id is None:
         return None
     row = session.get(m.CalibrationTuple, since_tuple_id)
@@ -34,6 +35,7 @@ def since_at(session: Session, since_tuple_id: int | None) -> datetime | None:
 
 
 def episode_public(ep: m.DriftEpisode, unit: str) -> sc.DriftEpisodePublic:
+    """The episode as the API shows it, with its story in words (``message``)."""
     direction = "above" if ep.direction > 0 else "below"
     head = {
         "residuals": f"Drift detected: {ep.residuals} learned tuple(s) in a row put the part "

@@ -166,6 +166,7 @@ def update_row(sensor: m.Sensor, *, kind: str, at: datetime, actor: str, before:
                capped: bool = False, note: str = "", res: mo.StepResult | None = None,
                reading: float | None = None, used: int = 0, mapping_id: int | None = None,
                state_before: dict[str, Any] | None = None) -> m.SensorUpdate:
+    """The history row of one update of ``sensor`` (as it stands after the update)."""
     tracker = mo.OffsetTracker.from_dict(sensor.tracker)
     return m.SensorUpdate(
         sensor_id=sensor.id, at=at, kind=kind, mapping_id=mapping_id, reading=reading,

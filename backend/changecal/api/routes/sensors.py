@@ -33,7 +33,7 @@ def post_reference_readings(body: ReferenceReadingsIn, svc: ServiceDep, who: Con
     reference moment): each channel's tracked offset is updated, and the offset applied to
     every mapping of the cell that reads it follows it (by at most `max_step` per update; a
     larger change waits for an operator on those mappings' drift episodes)."""
-    return svc.sensors.reference_readings(cell, body, actor=who.actor, idem=idem)
+    return svc.reference_readings(cell, body, actor=who.actor, idem=idem)
 
 
 @router.get("/{cell}/sensors", name="list_sensors")
@@ -43,7 +43,7 @@ def list_sensors(svc: ServiceDep, _who: Viewer, cell: Cell,
                  ) -> list[SensorPublic]:
     """The cell's tracked sensors: the applied offset, the tracker's estimate and its
     uncertainty, and their history. 404 for a cell with no mapping and no sensor."""
-    return svc.sensors.list_sensors(cell, history=history)
+    return svc.list_sensors(cell, history=history)
 
 
 @router.post("/{cell}/sensors/{channel}/reset", name="reset_sensor")
@@ -51,11 +51,11 @@ def reset_sensor(body: SensorResetBody, svc: ServiceDep, who: Operator, idem: Id
                  cell: Cell, channel: ChannelName) -> SensorPublic:
     """Set the sensor's offset (0: its baseline again) for every mapping of the cell; the
     tracker starts afresh there. Undo with `POST .../reset/undo`."""
-    return svc.sensors.reset(cell, channel, body, actor=who.actor, idem=idem)
+    return svc.reset_sensor(cell, channel, body, actor=who.actor, idem=idem)
 
 
 @router.post("/{cell}/sensors/{channel}/reset/undo", name="undo_sensor_reset")
 def undo_sensor_reset(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
                       cell: Cell, channel: ChannelName) -> SensorPublic:
     """Put the sensor back as it stood before its newest reset not undone yet. 409 if none."""
-    return svc.sensors.undo_reset(cell, channel, body, actor=who.actor, idem=idem)
+    return svc.undo_sensor_reset(cell, channel, body, actor=who.actor, idem=idem)
