@@ -32,7 +32,8 @@ GENERATED: frozenset[str] = frozenset()
 #: changecal modules it imports.
 NOT_IN_METHOD = ("fastapi", "sqlalchemy")
 
-BACKEND_SPLIT = pytest.mark.xfail(strict=True, reason="issue 14: backend split in progress")
+BACKEND_SPLIT = pytest.mark.xfail(strict=True, reason="issue 14: method/estimator.py and "
+                                   "method/loop.py are still over 500 lines")
 
 
 # ----------------------------------------------------------------------------- the graph
@@ -225,7 +226,6 @@ def test_sim_has_no_import_circle() -> None:
     assert_no_circles(build_graph(ROOT, "sim"))
 
 
-@BACKEND_SPLIT
 def test_backend_has_no_import_circle() -> None:
     assert_no_circles(build_graph(BACKEND, "changecal"))
 
