@@ -103,7 +103,8 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
             U.append(0.0)
         S.append(s)
         # the service's drift monitor on the same tuples (nothing drifts)
-        r = drift.residual(fn, X[-1], s, noise_band=band, lo=lo, hi=hi, informative=U[-1] == 0.0)
+        r = drift.residual(fn, X[-1], s, noise_band=band, lo=lo, hi=hi, informative=U[-1] == 0.0,
+                           tolerance=U[-1])
         monitor, alarm = drift.monitor_step(monitor, r, i)
         if alarm is not None:
             alarms.append(i + 1)

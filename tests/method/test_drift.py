@@ -21,6 +21,7 @@ from changecal.method.drift import (
     policy_weights,
     quiet_step,
     residual,
+    right_guess_step,
 )
 
 finite = st.floats(min_value=-50, max_value=50, allow_nan=False, allow_infinity=False)
@@ -222,3 +223,102 @@ def test_an_episode_counts_only_tuples_learned_after_its_last_change(watch_from,
         assert quiet == expected
     if watch_from is not None and all(t <= watch_from for t, _ in seen):
         assert quiet == 0
+
+
+# --------------------------------------------------------------------- the tilt, right guesses
+
+
+@given(st.floats(min_value=2.0, max_value=20.0), st.sampled_from([1, -1]),
+       st.sampled_from([1, -1]))
+def test_a_changed_slope_alarms_as_shape_where_the_signed_sums_cancel(z, sign, first):
+    """Residuals whose sign flips with the side of the reference (z · sign(x) constant): the
+    signed sums see +z and −z by turns, the tilt sums a run; the alarm is kind shape."""
+    monitor, alarm = Monitor(), None
+    for i, side in enumerate([first, -first] * 6):
+        r = Residual(x_residual=sign * side * z, s_residual=0.0, z=sign * side * z,
+                     informative=True, side=side)
+        monitor, alarm = monitor_step(monitor, r, i)
+        if alarm is not None:
+            break
+    assert alarm is not None and alarm.kind == "shape" and alarm.direction == 0
+    assert alarm.since == 0
+
+
+@given(st.lists(st.tuples(finite, st.sampled_from([-1, 0, 1])), max_size=200))
+def test_the_tilt_sums_are_those_of_z_times_the_side(items):
+    """With every residual on one side (+1), the tilt sums are the signed sums."""
+    a, b = Monitor(), Monitor()
+    for i, (z, _) in enumerate(items):
+        r = Residual(x_residual=z, s_residual=z, z=z, informative=True, side=1)
+        a, alarm_a = monitor_step(a, r, i)
+        b, alarm_b = monitor_step(b, res(z), i)
+        assert (alarm_a is None) == (alarm_b is None)
+        if alarm_a is None:
+            assert a.out.g == pytest.approx(b.up.g) and a.in_.g == pytest.approx(b.down.g)
+
+
+@given(st.floats(min_value=0.0, max_value=50.0), st.floats(min_value=0.0, max_value=50.0),
+       st.floats(min_value=0.1, max_value=3.0))
+def test_a_right_guess_pulls_back_at_most_k_and_less_the_wider_its_tolerance(u1, u2, k):
+    lo, hi = sorted((u1, u2))
+    a, b = right_guess_step(lo, k), right_guess_step(hi, k)
+    assert -k - 1e-12 <= a <= b + 1e-12 <= 1e-12
+    assert right_guess_step(0.0, k) == -k
+
+
+def test_a_right_guess_with_its_tolerance_is_the_likelihood_ratio_of_a_hit():
+    """Against a shift of 2kσ: log(P(hit | shift) / P(hit | none)) / 2k, by simulation."""
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal(400_000)
+    u, k = 2.5, 1.0
+    p0 = np.mean(np.abs(e) <= u)
+    p1 = np.mean(np.abs(e + 2 * k) <= u)
+    assert right_guess_step(u, k) == pytest.approx(math.log(p1 / p0) / (2 * k), abs=0.01)
+
+
+def test_a_quarter_of_guesses_missing_alarms_only_with_the_tolerance_known():
+    """One miss of 4σ on one side in four guesses, with a tolerance of 2.7σ: pulling back a
+    full k per right guess never alarms; the hit's likelihood ratio does, within 15."""
+    def run(within):
+        monitor = Monitor()
+        for i in range(80):
+            if i % 4 == 0:
+                r = Residual(x_residual=4.0, s_residual=4.0, z=4.0, informative=True)
+            else:
+                r = Residual(x_residual=0.0, s_residual=0.0, z=0.0, informative=False,
+                             within=within)
+            monitor, alarm = monitor_step(monitor, r, i)
+            if alarm is not None:
+                return i
+        return None
+    assert run(0.0) is None
+    at = run(2.7)
+    assert at is not None and at < 15
+
+
+def test_an_offset_taken_out_clears_the_signed_sums_and_keeps_the_tilt():
+    monitor = Monitor()
+    for i, (z, side) in enumerate([(3.0, 1), (-3.0, -1)]):
+        monitor, _ = monitor_step(monitor, Residual(z, z, z, True, side), i)
+    assert monitor.out.g > 0 and monitor.statistic > 0
+    after = monitor.offset_explained()
+    assert after.up.g == after.down.g == 0.0 and after.out == monitor.out
+
+
+def test_a_reference_check_takes_the_run_its_offset_would_have_made():
+    monitor = Monitor()
+    for i in range(3):   # signal residuals of +2 with positions below the estimate
+        monitor, _ = monitor_step(monitor, Residual(-2.5, 2.0, -2.5, True), i)
+    assert monitor.down.g >= MonitorConfig().h / 2
+    assert monitor.run_for_offset(+5.0) is monitor.down
+    assert monitor.run_for_offset(-5.0) is None
+    assert Monitor().run_for_offset(5.0) is None
+
+
+def test_residual_knows_the_side_and_the_tolerance_in_sigma():
+    fn = fit(np.array([-100.0, 0.0, 100.0]), np.array([-50.0, 0.0, 50.0]), kind="linear")
+    r = residual(fn, -40.0, -20.0, noise_band=2.0, lo=-200, hi=200, informative=False,
+                 tolerance=10.0)
+    assert r.side == -1 and r.z == 0.0 and r.within > 0
+    sigma = float(fn.expected_error(-20.0, 2.0)) / 1.645
+    assert r.within == pytest.approx(10.0 / sigma)

@@ -14,9 +14,24 @@ normal while nothing has changed. The CUSUM accumulates ``g⁺ = max(0, g⁺ + z
 ``g⁻ = max(0, g⁻ − z − k)`` and alarms when either exceeds ``h``; the change began with the
 first residual after that side last stood at 0.
 
+A change of the function's *shape* (a fixture that moved, a gain that changed) is mostly a
+change of its slope. The reference pins the function at x = 0 (a tracked sensor's offset, or
+a re-reference, keeps it right there), so a changed slope leaves residuals whose sign flips at
+the reference: on both sides the part lies further from it than estimated (the sensor changes
+less per unit of x than learned), or on both sides nearer. The signed sums cancel those; two
+more sums watch the *tilt* ``t = z · sign(x)`` with the same ``k`` and ``h`` (``t`` is as
+unit normal as ``z`` while nothing changes), and alarm with kind ``shape``, ``direction`` 0.
+
 A confirmed estimate's residual is 0 by construction (its ``x`` *is* ``f_est⁻¹(s)``): it
-carries the information "the estimate was right", and it pulls the sums back by ``k``. That is
-what keeps occasional failed grasps (whose residuals are large by selection) from alarming.
+carries the information "the estimate was right", and it pulls the sums back. That is what
+keeps occasional failed grasps (whose residuals are large by selection) from alarming. How far
+follows from the likelihood ratio the CUSUM is (with k = δ / 2σ for a shift δ, a residual adds
+``z − k``, its log-likelihood ratio over 2k): "within ± tolerance" (``u = tolerance / σ``) adds
+``log(P(|e| ≤ u | δ) / P(|e| ≤ u | 0)) / 2k``. Without a tolerance (an exact zero residual)
+that is ``−k``; with the tolerance several σ wide it is much less (−0.13 at u = 2.7), since a
+right guess then says little: a drift of 2σ still leaves three of four guesses right. So a
+drift that makes a third of the guesses miss alarms, which pulling back a full ``k`` per right
+guess never let it.
 
 Everything here is pure: numbers and arrays in, numbers and arrays out.
 """
@@ -79,21 +94,32 @@ class Residual:
 
     ``x_residual`` in task units (measured x − estimated x), ``s_residual`` in signal units
     (measured s − f_est(x)), ``z`` standardised, ``informative`` False for a confirmed estimate
-    (its residual is 0 by construction).
+    (its residual is 0 by construction); ``side`` the sign of x (which side of the reference
+    the tuple lies on: −1, 0 or +1).
     """
 
     x_residual: float
     s_residual: float
     z: float
     informative: bool
+    side: int = 0
+    #: a confirmed estimate's tolerance in units of σ (0: an exact zero residual)
+    within: float = 0.0
+
+    @property
+    def tilt(self) -> float:
+        """``z · sign(x)``: positive when the part lies further from the reference than the
+        estimate put it."""
+        return self.z * self.side
 
 
 def residual(fn: Any, x: float, s: float, *, noise_band: float, lo: float, hi: float,
-             informative: bool = True) -> Residual:
+             informative: bool = True, tolerance: float = 0.0) -> Residual:
     """The residual of tuple ``(x, s)`` against ``fn`` (a ``FittedFunction``).
 
     ``lo``/``hi`` bound the inverse (the mapping's range widened by its span, as estimates
-    are). Always finite.
+    are); ``tolerance`` what a confirmed estimate (not ``informative``) was confirmed within
+    (the tuple's ``x_uncertainty``). Always finite.
     """
     span = hi - lo
     x_est = float(fn.inverse(s, lo - span, hi + span))
@@ -102,9 +128,30 @@ def residual(fn: Any, x: float, s: float, *, noise_band: float, lo: float, hi: f
     sigma = max(sigma, 1e-9 * max(1.0, abs(span)))
     dx = x - x_est
     z = float(np.clip(dx / sigma, -Z_CLIP, Z_CLIP)) if informative else 0.0
+    within = (min(abs(tolerance) / sigma, 1e6)
+              if not informative and math.isfinite(tolerance) else 0.0)
     return Residual(x_residual=dx if informative else 0.0,
                     s_residual=(s - s_est) if informative else 0.0, z=z,
-                    informative=informative)
+                    informative=informative, side=int(np.sign(x)) if math.isfinite(x) else 0,
+                    within=within)
+
+
+def _phi(v: float) -> float:
+    return 0.5 * math.erfc(-v / math.sqrt(2.0))
+
+
+def right_guess_step(within: float, k: float) -> float:
+    """What a confirmed estimate adds to a CUSUM sum: the log-likelihood ratio of "the error
+    was within ± ``within`` σ" under a shift of 2k σ against none, over 2k (≤ 0; −k for
+    ``within`` 0, towards 0 as ``within`` grows)."""
+    if within <= 0.0 or k <= 0.0:
+        return -k
+    d = 2.0 * k
+    p0 = _phi(within) - _phi(-within)
+    p1 = _phi(within - d) - _phi(-within - d)
+    if p0 <= 0.0 or p1 <= 0.0:
+        return -k
+    return max(-k, math.log(p1 / p0) / d)
 
 
 @dataclass(frozen=True)
@@ -122,11 +169,15 @@ class Side:
 class Monitor:
     """The drift monitor's state: both sides and how many residuals it has seen.
 
-    ``quiet`` counts residuals since the last alarm (or reset) that did not alarm.
+    ``quiet`` counts residuals since the last alarm (or reset) that did not alarm;
+    ``out``/``in_`` are the tilt sums (the part further from / nearer to the reference than
+    estimated, on both sides of it).
     """
 
     up: Side = field(default_factory=Side)
     down: Side = field(default_factory=Side)
+    out: Side = field(default_factory=Side)
+    in_: Side = field(default_factory=Side)
     n: int = 0
     quiet: int = 0
 
@@ -146,19 +197,41 @@ class Monitor:
                         count=int(d.get("count", 0)))
 
         return cls(up=side(data.get("up")), down=side(data.get("down")),
+                   out=side(data.get("out")), in_=side(data.get("in_")),
                    n=int(data.get("n", 0)), quiet=int(data.get("quiet", 0)))
+
+    def run_for_offset(self, offset_s: float, config: MonitorConfig = MonitorConfig()
+                       ) -> Side | None:
+        """The signed run a measured offset of the signal would have made: the side whose
+        signal residuals agree with it in sign (a run on the other side is no sign that this
+        offset began then), if that side stands at least half way to an alarm (a sum a
+        little above 0 is a few right guesses short of 0, no evidence); else None."""
+        for side in (self.up, self.down):
+            if (side.g >= config.h / 2 and side.s_residuals
+                    and np.sign(offset_estimate(side.s_residuals)) == np.sign(offset_s)):
+                return side
+        return None
+
+    def offset_explained(self) -> Monitor:
+        """The state after an offset was taken out of the signal (a re-reference, a tracked
+        sensor's applied offset): the signed sums start afresh, since their residuals were
+        measured under the old offset; the tilt sums stay, since an offset at the reference
+        does not change the slope they watch."""
+        return replace(self, up=Side(), down=Side())
 
     @property
     def statistic(self) -> float:
-        """The larger of the two sums (in σ)."""
-        return max(self.up.g, self.down.g)
+        """The largest of the sums (in σ)."""
+        return max(self.up.g, self.down.g, self.out.g, self.in_.g)
 
 
 @dataclass(frozen=True)
 class DriftAlarm:
     """The monitor decided that the function has drifted.
 
-    ``direction`` +1 when measured x lies above the estimate; ``since`` the caller's id of the
+    ``direction`` +1 when measured x lies above the estimate, −1 below, 0 for a tilt (kind
+    ``shape``: the part lies further from the reference than estimated on both sides of it, or
+    nearer on both); ``since`` the caller's id of the
     first residual of the run; ``offset_s`` the median signal residual of the run's informative
     residuals (a pure offset of the signal is exactly this), ``offset_x`` the same in task units;
     ``count`` residuals in the run; ``statistic`` the sum that crossed ``h``; ``kind`` which
@@ -202,7 +275,8 @@ def classify(s_residuals: tuple[float, ...], x_residuals: tuple[float, ...]) -> 
 
 
 def _advance(side: Side, z: float, r: Residual, ident: int, k: float) -> Side:
-    g = max(0.0, side.g + z - k)
+    step = z - k if r.informative or r.within <= 0.0 else right_guess_step(r.within, k)
+    g = max(0.0, side.g + step)
     if g == 0.0:
         return Side()
     start = side.since if side.g > 0.0 else ident
@@ -222,19 +296,24 @@ def monitor_step(monitor: Monitor, r: Residual, ident: int,
     alarm the state is reset (the caller acts, then watches afresh); ``quiet`` restarts.
     """
     z = float(np.clip(r.z, -Z_CLIP, Z_CLIP))
+    tilt = z * r.side
     up = _advance(monitor.up, z, r, ident, config.k)
     down = _advance(monitor.down, -z, r, ident, config.k)
+    out = _advance(monitor.out, tilt, r, ident, config.k)
+    in_ = _advance(monitor.in_, -tilt, r, ident, config.k)
     n = monitor.n + 1
-    for side, direction in ((up, 1), (down, -1)):
+    # a run of one sign first: an offset is the commoner drift, and it says which way
+    for side, direction in ((up, 1), (down, -1), (out, 0), (in_, 0)):
         if side.g > config.h:
             offset_s = offset_estimate(side.s_residuals)
             offset_x = offset_estimate(side.x_residuals)
+            kind = classify(side.s_residuals, side.x_residuals) if direction else "shape"
             alarm = DriftAlarm(direction=direction, since=side.since, offset_s=offset_s,
                                offset_x=offset_x, count=side.count,
-                               statistic=round(side.g, 6),
-                               kind=classify(side.s_residuals, side.x_residuals))
+                               statistic=round(side.g, 6), kind=kind)
             return Monitor(n=n, quiet=0), alarm
-    return replace(monitor, up=up, down=down, n=n, quiet=monitor.quiet + 1), None
+    return replace(monitor, up=up, down=down, out=out, in_=in_, n=n,
+                   quiet=monitor.quiet + 1), None
 
 
 def offset_estimate(values: tuple[float, ...] | list[float] | np.ndarray) -> float:

@@ -56,7 +56,9 @@ class DriftEpisodePublic(BaseModel):
     since_tuple_id: int | None = Field(description="The first tuple learned after the drift "
                                        "began (the CUSUM's change point).")
     since_at: datetime | None
-    direction: int = Field(description="+1: true positions lie above the estimates, -1 below.")
+    direction: int = Field(description="+1: true positions lie above the estimates, -1 below, "
+                                       "0: on both sides of the reference, further from it "
+                                       "or nearer (a change of slope: kind shape).")
     statistic: float = Field(description="The CUSUM sum that crossed the threshold, in σ.")
     residuals: int = Field(description="Learned tuples in the run that raised the alarm.")
     offset_s: float = Field(description="Median signal residual of the run (signal units).")

@@ -135,9 +135,10 @@ class Drift:
             if not within:
                 open_ep = repo.open_drift_episode(session, mapping_id=mapping.id)
                 monitor = md.Monitor.from_dict(mapping.drift_monitor)
-                run = monitor.up if monitor.up.g >= monitor.down.g else monitor.down
+                run = monitor.run_for_offset(offset)
                 alarm = md.DriftAlarm(direction=1 if offset_x > 0 else -1,
-                                      since=run.since if run.g > 0 else None, offset_s=offset,
+                                      since=run.since if run is not None else None,
+                                      offset_s=offset,
                                       offset_x=offset_x, count=0,
                                       statistic=round(abs(offset) / mapping.noise_band, 6))
                 if open_ep is None:

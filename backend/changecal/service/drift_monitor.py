@@ -44,7 +44,8 @@ class DriftMonitor:
         after the revision bump (which locks the mapping's row on PostgreSQL)."""
         session.refresh(mapping, ["drift_monitor"])
         r = md.residual(fn_before, tuple_row.x, tuple_row.s, noise_band=mapping.noise_band,
-                        lo=mapping.range_lo, hi=mapping.range_hi, informative=informative)
+                        lo=mapping.range_lo, hi=mapping.range_hi, informative=informative,
+                        tolerance=tuple_row.x_uncertainty)
         monitor, alarm = md.monitor_step(md.Monitor.from_dict(mapping.drift_monitor), r,
                                          tuple_row.id)
         mapping.drift_monitor = monitor.to_dict()
@@ -110,7 +111,16 @@ class DriftMonitor:
         Only within the bounds (:func:`method.drift.auto_re_reference`): never a Case 2
         mapping from its own residuals, never more than a few noise bands. Otherwise nothing
         changes and the episode waits for an operator with the re-reference as its proposal.
-        True when it re-referenced."""
+        True when it re-referenced.
+
+        A change of shape (``kind`` shape: the tilt sums) is no offset: nothing is
+        re-referenced; the tuples from before it weigh less until newer ones agree."""
+        if alarm.kind == "shape":
+            self._down_weight(session, mapping=mapping, episode=episode, since_id=alarm.since,
+                              at=at, why="the part lay further from the reference than "
+                                         "estimated on both sides of it, or nearer on both (the "
+                                         "slope changed)")
+            return False
         shift: float | None = None
         offset_s = alarm.offset_s
         if alarm.kind == "shift" and alarm.since is not None:
@@ -249,7 +259,9 @@ class DriftMonitor:
         tuples learned since the drift began outweigh the older ones until they agree."""
         episode.alarms += 1
         episode.statistic = max(episode.statistic, alarm.statistic)
-        if episode.reference_after_id is None:
+        if alarm.kind == "shape":
+            pass                    # no offset: residuals of both signs
+        elif episode.reference_after_id is None:
             # nothing was re-referenced: this alarm measured the same offset again
             episode.offset_s, episode.offset_x = alarm.offset_s, alarm.offset_x
         else:
@@ -259,17 +271,10 @@ class DriftMonitor:
             applied = self.correct(session, mapping=mapping, episode=episode, alarm=alarm,
                                    fn=fn, at=at, actor=actor)
             # waiting for an operator: nothing else changes by itself either
-            if (applied and episode.old_before is None
-                    and episode.since_tuple_id is not None):
-                episode.kind = "shape"
-                episode.old_before = episode.since_tuple_id
-                episode.old_weight = DRIFT_OLD_WEIGHT
-                episode.escalated_at = at
-                episode_action(
-                    episode, at, "down_weighted",
-                    f"the offset did not explain it: tuples learned before the drift weigh "
-                    f"{DRIFT_OLD_WEIGHT:g} until newer ones agree with them")
-                repo.bump_revision(session, mapping=mapping, at=at)
+            if applied:
+                self._down_weight(session, mapping=mapping, episode=episode,
+                                  since_id=episode.since_tuple_id, at=at,
+                                  why="the offset did not explain it")
         else:
             episode_action(episode, at, "reported",
                            f"still drifting ({alarm.offset_s:+.4g} more)")
@@ -280,6 +285,23 @@ class DriftMonitor:
                        offset_x=alarm.offset_x, unit=mapping.unit, statistic=alarm.statistic,
                        alarms=episode.alarms, kind_now=episode.kind,
                        message=episode.actions[-1]["message"])
+
+    @staticmethod
+    def _down_weight(session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
+                     since_id: int | None, at: datetime, why: str) -> None:
+        """The curve itself changed: the tuples learned before ``since_id`` weigh
+        ``DRIFT_OLD_WEIGHT`` while the episode is open (once per episode; dismissing it
+        restores them, resolving retires those the newer tuples contradict)."""
+        if episode.old_before is not None or since_id is None:
+            return
+        episode.kind = "shape"
+        episode.old_before = since_id
+        episode.old_weight = DRIFT_OLD_WEIGHT
+        episode.escalated_at = at
+        episode_action(episode, at, "down_weighted",
+                       f"{why}: tuples learned before the drift weigh {DRIFT_OLD_WEIGHT:g} "
+                       f"until newer ones agree with them")
+        repo.bump_revision(session, mapping=mapping, at=at)
 
     def _resolve(self, session: Session, *, mapping: m.Mapping, episode: m.DriftEpisode,
                  at: datetime, actor: str) -> None:

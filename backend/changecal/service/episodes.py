@@ -38,9 +38,12 @@ def episode_public(ep: m.DriftEpisode, unit: str) -> sc.DriftEpisodePublic:
     """The episode as the API shows it, with its story in words (``message``)."""
     direction = "above" if ep.direction > 0 else "below"
     head = {
-        "residuals": f"Drift detected: {ep.residuals} learned tuple(s) in a row put the part "
-                     f"{direction} the estimate, by {ep.offset_x:+.3g} {unit} "
-                     f"({ep.offset_s:+.3g} in signal units)",
+        "residuals": (f"Drift detected: {ep.residuals} learned tuple(s) in a row put the "
+                      f"part {direction} the estimate, by {ep.offset_x:+.3g} {unit} "
+                      f"({ep.offset_s:+.3g} in signal units)") if ep.direction else (
+                      f"Drift detected: {ep.residuals} learned tuple(s) in a row lay, on both "
+                      f"sides of the reference, further from it or nearer to it than the "
+                      f"estimate put them: the change function's slope changed"),
         "reference_check": f"Drift detected by a reference check: the sensor reads "
                            f"{ep.offset_s:+.3g} away from the reference "
                            f"({ep.offset_x:+.3g} {unit})",

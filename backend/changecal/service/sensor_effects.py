@@ -80,7 +80,8 @@ class SensorEffects:
                 ep.proposal = prop
         if abs(moved_s) >= mapping.noise_band:
             # the residuals the monitor has summed were measured under the old offset
-            mapping.drift_monitor = md.Monitor().to_dict()
+            mapping.drift_monitor = md.Monitor.from_dict(
+                mapping.drift_monitor).offset_explained().to_dict()
 
     def relearn_step(self, session: Session, *, sensor: m.Sensor,
                      readers: list[tuple[m.Mapping, float]], update: m.SensorUpdate,

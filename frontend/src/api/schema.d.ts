@@ -1155,7 +1155,7 @@ export interface components {
             detected_at: string;
             /**
              * Direction
-             * @description +1: true positions lie above the estimates, -1 below.
+             * @description +1: true positions lie above the estimates, -1 below, 0: on both sides of the reference, further from it or nearer (a change of slope: kind shape).
              */
             direction: number;
             /** Id */
