@@ -32,10 +32,6 @@ GENERATED: frozenset[str] = frozenset()
 #: changecal modules it imports.
 NOT_IN_METHOD = ("fastapi", "sqlalchemy")
 
-BACKEND_SPLIT = pytest.mark.xfail(strict=True, reason="issue 14: method/estimator.py and "
-                                   "method/loop.py are still over 500 lines")
-
-
 # ----------------------------------------------------------------------------- the graph
 
 
@@ -230,7 +226,6 @@ def test_backend_has_no_import_circle() -> None:
     assert_no_circles(build_graph(BACKEND, "changecal"))
 
 
-@BACKEND_SPLIT
 def test_no_backend_module_is_over_500_lines() -> None:
     too_long = {}
     for path in sorted((BACKEND / "changecal").rglob("*.py")):

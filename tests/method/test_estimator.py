@@ -7,17 +7,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from changecal.method.estimator import (
-    ESTIMATOR_KINDS,
-    NOISE_BAND_SHARE_WARN,
-    FittedFunction,
-    band_coverage,
-    change_detected,
-    estimate,
-    fit,
-    prepare_knots,
-    sample,
-)
+from changecal.method.estimator import fit
+from changecal.method.function import ESTIMATOR_KINDS, FittedFunction
+from changecal.method.knots import prepare_knots
+from changecal.method.readout import NOISE_BAND_SHARE_WARN, band_coverage, change_detected, estimate, sample
 
 LO, HI = -150.0, 150.0
 #: The kinds that interpolate the isotonic knots ("rational" is a least-squares curve fit).

@@ -11,17 +11,15 @@ from hypothesis import strategies as st
 from changecal.method.errors import TransitionError
 from changecal.method.estimator import fit
 from changecal.method.loop import (
-    RESIDUAL_MAX_FRACTION,
     LoopConfig,
     LoopState,
     LoopStatus,
     abort,
     moves_used,
     observe,
-    residual_reach,
     start_loop,
-    unwind,
 )
+from changecal.method.unwinding import RESIDUAL_MAX_FRACTION, residual_reach, unwind
 
 PROPS = settings(max_examples=150, deadline=None)
 LO, HI = -10.0, 10.0

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from changecal.method import estimate, fit
-from changecal.method.estimator import EXTRAPOLATION_ERROR_GROWTH, distance_error
+from changecal.method.function import EXTRAPOLATION_ERROR_GROWTH, distance_error
 from changecal.method.smooth import _window, choose_lambda, fit_smooth_spline
 
 #: Derandomised, without the example database: the same examples on every run and in CI. A

@@ -21,38 +21,32 @@ from .attempt import (
     start_attempt,
 )
 from .errors import TransitionError
-from .estimator import (
-    ESTIMATOR_KINDS,
-    FITTED_KINDS,
-    NOISE_BAND_SHARE_WARN,
-    BandCoverage,
-    Estimate,
-    EstimatorKind,
-    FittedFunction,
-    band_coverage,
-    change_detected,
-    estimate,
-    expected_error_in_range,
-    fit,
-    prepare_knots,
-    sample,
-)
+from .estimator import fit
 from .expression import ExpressionError, ReadingsError, SignalExpression, parse_expression
+from .function import ESTIMATOR_KINDS, FITTED_KINDS, EstimatorKind, FittedFunction
 from .invariants import outside_range
+from .knots import prepare_knots
 from .loop import (
-    DroppedTuple,
     LoopConfig,
     LoopState,
     LoopStatus,
     LoopStep,
-    Unwinding,
     abort,
     moves_used,
     observe,
-    residual_reach,
     start_loop,
-    unwind,
 )
+from .readout import (
+    NOISE_BAND_SHARE_WARN,
+    BandCoverage,
+    Estimate,
+    band_coverage,
+    change_detected,
+    estimate,
+    expected_error_in_range,
+    sample,
+)
+from .unwinding import DroppedTuple, Unwinding, residual_reach, unwind
 
 __all__ = [
     "DroppedTuple",

@@ -31,7 +31,8 @@ from typing import Literal
 
 import numpy as np
 
-from .estimator import NOISE_BAND_SHARE_WARN, FittedFunction, expected_error_in_range, sample
+from .function import FittedFunction
+from .readout import NOISE_BAND_SHARE_WARN, expected_error_in_range, sample
 
 VERDICT_WINDOW = 20
 READY_SHARE = 0.9

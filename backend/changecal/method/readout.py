@@ -1,0 +1,116 @@
+"""Using a fitted change function: the estimate for one relative signal (change detected or
+not, ``x_est`` clamped to the range, its expected error), the expected error within a range,
+points to plot it by, and how much of its signal the noise band covers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .function import FittedFunction, FloatOrArray, _check_noise_band
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The answer to one estimate request.
+
+    ``x_est`` is clamped to [lo, hi]; ``clamped`` says whether that changed it;
+    ``expected_error`` is in x units.
+    """
+
+    change_detected: bool
+    x_est: float
+    clamped: bool
+    expected_error: float
+
+
+def change_detected(s: float, noise_band: float) -> bool:
+    """True when the relative signal lies outside the noise band: ``|s| > noise_band``."""
+    _check_noise_band(noise_band)
+    if s != s:
+        raise ValueError("s must not be NaN")
+    return abs(s) > noise_band
+
+
+def estimate(fn: FittedFunction, s: float, *, noise_band: float, lo: float, hi: float) -> Estimate:
+    """Estimate the displacement for one relative signal ``s``.
+
+    ``x_est = inverse(s)`` clamped to [lo, hi], also inside the noise band: ``change_detected``
+    says whether ``|s| > noise_band``, but the estimate is not forced to 0 there (on a flat
+    signal the band covers more than the task's tolerance, and 0 is then a worse guess than the
+    function's; on a steep one ``inverse(s)`` is as good as 0 in the band).
+    ``expected_error`` is ``fn.expected_error(s)`` plus, when clamped, the distance clamped away,
+    never more than the range's span ``hi - lo`` (a part within the range cannot be further
+    from an estimate within it).
+    """
+    s = float(s)
+    detected = change_detected(s, noise_band)
+    unclamped = float(fn.inverse(s))
+    x_est = float(fn.inverse(s, lo, hi))
+    error = float(expected_error_in_range(fn, s, noise_band, lo, hi, clamped_by=abs(unclamped - x_est)))
+    return Estimate(detected, x_est, x_est != unclamped, error)
+
+
+def expected_error_in_range(fn: FittedFunction, s: FloatOrArray, noise_band: float, lo: float,
+                            hi: float, *, clamped_by: FloatOrArray = 0.0) -> FloatOrArray:
+    """``fn.expected_error(s)`` plus the distance an estimate was clamped by, never more than
+    the range's span ``hi - lo`` (a part within the range is no further from an estimate
+    within it). Shapes as ``s``."""
+    error = np.asarray(fn.expected_error(s, noise_band), float) + clamped_by
+    if math.isfinite(hi - lo):
+        error = np.minimum(error, hi - lo)
+    return float(error) if np.ndim(error) == 0 else error
+
+
+def sample(fn: FittedFunction, lo: float, hi: float, n: int = 200) -> dict[str, np.ndarray]:
+    """Points for plotting over [lo, hi].
+
+    Keys: "x" (n,) evenly spaced over [lo, hi] with "s" = forward(x); "s_inv" (n,) evenly
+    spaced over the forward range [min, max of forward(lo), forward(hi)] with
+    "x_inv" = inverse(s_inv, lo, hi).
+    """
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"need finite lo < hi, got lo={lo}, hi={hi}")
+    if n < 2:
+        raise ValueError(f"need n >= 2, got {n}")
+    x = np.linspace(lo, hi, n)
+    s = fn.forward(x)
+    s_inv = np.linspace(min(s[0], s[-1]), max(s[0], s[-1]), n)
+    return {"x": x, "s": s, "s_inv": s_inv, "x_inv": fn.inverse(s_inv, lo, hi)}
+
+
+#: A noise band that covers more than this share of the signal's span over the range is
+#: warned about: the signal then tells too few displacements apart from no change (issue 11:
+#: a ±10-count band on a rotation signal of ±15–30 counts let a rod 8° off count as aligned).
+NOISE_BAND_SHARE_WARN = 1.0 / 3.0
+
+
+@dataclass(frozen=True)
+class BandCoverage:
+    """How much of a function's signal the noise band covers over a range.
+
+    ``span`` = |f(hi) − f(lo)| (signal units; f is monotone); ``share`` = 2·band / span (inf for
+    a flat function), the share of that span inside ``[−band, +band]``; ``no_change`` the
+    displacements ``(x_lo, x_hi)`` whose signal reads as no change, clamped to the range;
+    ``warn``: ``share > NOISE_BAND_SHARE_WARN``.
+    """
+
+    span: float
+    share: float
+    no_change: tuple[float, float]
+    warn: bool
+
+
+def band_coverage(fn: FittedFunction, lo: float, hi: float, noise_band: float) -> BandCoverage:
+    """The noise band's coverage of ``fn``'s signal over [lo, hi] (see :class:`BandCoverage`)."""
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"need finite lo < hi, got lo={lo}, hi={hi}")
+    if not (math.isfinite(noise_band) and noise_band >= 0):
+        raise ValueError(f"need a finite noise_band >= 0, got {noise_band!r}")
+    span = abs(float(fn.forward(hi)) - float(fn.forward(lo)))
+    share = 2.0 * noise_band / span if span > 0 else math.inf
+    ends = sorted((float(fn.inverse(-noise_band, lo, hi)), float(fn.inverse(noise_band, lo, hi))))
+    return BandCoverage(span, share, (ends[0], ends[1]), share > NOISE_BAND_SHARE_WARN)
