@@ -372,3 +372,37 @@ def test_a_tracked_sensors_mapping_is_not_re_referenced_from_residuals(client):
     assert "tracked from reference moments" in ep["message"]
     assert mapping_now(client, m)["reference"]["id"] == ref["id"]
     assert ep["proposal"]["offset_s"] == pytest.approx(12.0, abs=1.5)
+
+
+def test_a_changed_slope_alarms_as_shape_and_the_reference_stays(client):
+    """The signal now changes 1.4 times as much per mm (a fixture that moved, a gain that
+    changed), still right at the reference: residuals of one sign on one side of it and of the
+    other on the other side. The tilt sums find it; ``auto`` moves no reference and lets the
+    tuples learned since outweigh the older ones, and the grasps come back."""
+    m = make_distance(client)
+    learn(client, m, 40, seed=5)
+    assert episodes(client, m) == []
+    reference = mapping_now(client, m)["reference"]["id"]
+    rng = random.Random(6)
+    outcomes = []
+    for _ in range(40):
+        x = rng.uniform(-200, 200)
+        # the reading 1.4 times as far from the reference's as before
+        steeper = 0.4 * (distance_signal(x) - S_REF)
+        outcomes.append(run_attempt(client, m, x, steeper, rng)["right_first_time"])
+        if any(e["kind"] == "shape" for e in episodes(client, m)):
+            break
+    eps = episodes(client, m)
+    assert [e["kind"] for e in eps] == ["shape"], eps
+    ep = eps[0]
+    assert ep["source"] == "residuals" and ep["direction"] == 0
+    assert [a["action"] for a in ep["actions"]] == ["down_weighted"]
+    assert "slope changed" in ep["message"]
+    assert mapping_now(client, m)["reference"]["id"] == reference     # nothing re-referenced
+    assert len(outcomes) <= 15, "found within 15 executions"
+    after = []
+    for _ in range(40):
+        x = rng.uniform(-200, 200)
+        after.append(run_attempt(client, m, x, 0.4 * (distance_signal(x) - S_REF),
+                                 rng)["right_first_time"])
+    assert sum(after[-20:]) >= 17, after       # learned again from the newer tuples

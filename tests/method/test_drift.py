@@ -16,6 +16,7 @@ from changecal.method.drift import (
     MonitorConfig,
     Residual,
     auto_re_reference,
+    can_judge,
     monitor_step,
     offset_estimate,
     policy_weights,
@@ -322,3 +323,16 @@ def test_residual_knows_the_side_and_the_tolerance_in_sigma():
     assert r.side == -1 and r.z == 0.0 and r.within > 0
     sigma = float(fn.expected_error(-20.0, 2.0)) / 1.645
     assert r.within == pytest.approx(10.0 / sigma)
+
+
+@given(st.lists(st.floats(min_value=0.0, max_value=100.0), max_size=50),
+       st.floats(min_value=0.0, max_value=50.0), st.floats(min_value=0.0, max_value=50.0))
+def test_older_tuples_are_judged_only_by_a_function_that_knows_enough(errors, t1, t2):
+    """Judging is monotone in the tolerance, needs the median error within it, and is
+    possible when there is nothing to judge; a NaN error is an unknown, not a small one."""
+    lo, hi = sorted((t1, t2))
+    assert not can_judge(errors, tolerance=lo) or can_judge(errors, tolerance=hi)
+    if errors:
+        assert can_judge(errors, tolerance=lo) == (float(np.median(errors)) <= lo)
+    assert can_judge([], tolerance=0.0)
+    assert not can_judge([math.nan], tolerance=1e9)

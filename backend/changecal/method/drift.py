@@ -53,6 +53,7 @@ __all__ = [
     "AUTO_RE_REFERENCE_MAX_BANDS",
     "Residual",
     "auto_re_reference",
+    "can_judge",
     "quiet_step",
     "classify",
     "monitor_step",
@@ -398,6 +399,19 @@ def auto_re_reference(offset_s: float, *, noise_band: float, motion_alters_signa
                 f"since a person last recorded or accepted one, more than {max_bands:g} noise "
                 f"bands ({bound:.4g}): larger than ChangeCal changes by itself")
     return None
+
+
+def can_judge(expected_errors: list[float] | np.ndarray, *, tolerance: float) -> bool:
+    """Whether a function fitted to the tuples learned since a drift can judge the older ones
+    (retire those it contradicts, let the rest count fully again): its expected error at them
+    (shape (n,)), the median, is within the task's tolerance. Before that, a contradiction by
+    3σ of a function that knows little is no contradiction, and the older tuples would all come
+    back at full weight although the curve changed. True for no older tuples."""
+    arr = np.asarray(expected_errors, dtype=float)
+    if arr.size == 0:
+        return True
+    arr = np.where(np.isfinite(arr), arr, np.inf)
+    return bool(np.median(arr) <= tolerance)
 
 
 def quiet_step(quiet: int, *, tuple_id: int, watch_from: int | None, alarmed: bool) -> int:

@@ -307,7 +307,11 @@ class DriftMonitor:
                  at: datetime, actor: str) -> None:
         """The monitor stayed quiet: the contradiction is gone. Tuples from before the drift
         that still contradict the function are retired (with the reason), the rest count
-        fully again."""
+        fully again.
+
+        With the older tuples down-weighted, only once the tuples learned since can judge
+        them (:func:`method.drift.can_judge`); until then the episode stays open and looks
+        again after as many quiet tuples more."""
         retired = 0
         if episode.old_before is not None:
             # judged by the tuples learned after the episode's last change only, never by the
@@ -317,8 +321,13 @@ class DriftMonitor:
             fn = fit(x, s, w, kind=mapping.estimator, initial_slope=mapping.initial_slope,
                      domain=(mapping.range_lo, mapping.range_hi), x_uncertainty=u,
                      noise_sigma=fit_noise_sigma(mapping))
-            for row in repo.active_tuples_before(session, mapping_id=mapping.id,
-                                                 before_id=episode.old_before):
+            old = repo.active_tuples_before(session, mapping_id=mapping.id,
+                                            before_id=episode.old_before)
+            errors = [float(fn.expected_error(row.s, mapping.noise_band)) for row in old]
+            if not md.can_judge(errors, tolerance=mapping.tolerance):
+                episode.quiet = 0
+                return
+            for row in old:
                 r = md.residual(fn, row.x, row.s, noise_band=mapping.noise_band,
                                 lo=mapping.range_lo, hi=mapping.range_hi)
                 if abs(r.z) > DRIFT_RETIRE_Z:
