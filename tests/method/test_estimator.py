@@ -473,3 +473,11 @@ def test_rational_falls_back_where_the_curve_is_the_wrong_shape():
     sensor = 6787.0 / (450.0 + np.linspace(-240, 240, 25) + 4.0) - 6787.0 / 454.0
     fn = fit(np.linspace(-240, 240, 25), sensor, kind="rational", domain=(-240.0, 240.0))
     assert fn.kind == "rational"
+
+
+def test_a_signal_span_at_the_floating_point_floor_still_has_a_finite_inverse():
+    """Found by hypothesis: the smooth spline's nodes over a signal span of 1e-117 gave an
+    inverse whose slopes overflowed (NaN); such a fit falls back to the interpolating kind."""
+    fn = fit(np.array([1.0, 1.0, 2.0]), np.array([0.0, 1.62e-117, 0.0]), kind="smooth")
+    for s in (0.0, 1e-117, -1.0, 1.0):
+        assert math.isfinite(fn.inverse(s, -10.0, 10.0))

@@ -153,7 +153,7 @@ def _fit_smooth(
     # (the fit is a guess there), so the error grows with the distance to the tuples
     knot_error = spline.knot_error + distance_error(spline.x_knots, np.append(t.x[keep], 0.0))
     try:
-        return FittedFunction(
+        fn = FittedFunction(
             kind="smooth", x_knots=spline.x_knots, s_knots=spline.s_knots,
             increasing=interpolated.increasing, left_slope=spline.slope_left,
             right_slope=spline.slope_right, loo_error=knot_error,
@@ -162,6 +162,14 @@ def _fit_smooth(
         )
     except ValueError:
         return None
+    # a signal span near the floating-point floor (1e-118 over a unit of x) leaves an inverse
+    # whose slopes overflow: the interpolating fit merges such knots, the spline's nodes do not
+    s_mid = np.concatenate([fn.s_knots, 0.5 * (fn.s_knots[1:] + fn.s_knots[:-1])])
+    lo, hi = float(fn.x_knots[0]), float(fn.x_knots[-1])
+    with np.errstate(all="ignore"):
+        if not np.all(np.isfinite(fn.inverse(s_mid, lo, hi))):
+            return None
+    return fn
 
 
 #: Above this many tuples the cross-validation uses an even subsample of them.
