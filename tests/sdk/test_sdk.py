@@ -468,3 +468,21 @@ def test_drift_through_the_sdk(cc):
         cc.dismiss_drift(closed.id)
     changed = cc.update_mapping(dist, drift_policy="window", drift_window=20)
     assert (changed.drift_policy, changed.drift_window) == ("window", 20)
+
+
+def test_a_number_json_cannot_carry_is_a_validation_error_naming_its_field(cc):
+    """NaN and infinity never reach the wire (JSON has neither): the SDK says which field, as
+    the service's 422 would, and nothing is stored."""
+    setup_cell(cc)
+    before = len(cc.tuples("Distance"))
+    with pytest.raises(ValidationError) as bad:
+        cc.attempt("Distance", {"sensor1": float("nan")})
+    assert bad.value.fields == ("readings.sensor1",) and bad.value.status is None
+    with pytest.raises(ValidationError) as bad:
+        cc.attempt("Distance", {"sensor1": [400.0, float("inf")]})
+    assert bad.value.fields == ("readings.sensor1[1]",)
+    att = cc.attempt("Distance", {"sensor1": sensor1(10.0)}).wrong()
+    with pytest.raises(ValidationError) as bad:
+        att.found(float("nan"))
+    assert bad.value.fields == ("position",)
+    assert len(cc.tuples("Distance")) == before

@@ -14,10 +14,17 @@ from typing import Any, Self
 
 import httpx
 
-from changecal.sdk.errors import ChangeCalError, ConnectionFailed, FieldError, NotFoundError, _error_from
+from changecal.sdk.errors import (
+    ChangeCalError,
+    ConnectionFailed,
+    FieldError,
+    NotFoundError,
+    ValidationError,
+    _error_from,
+)
 from changecal.sdk.handles import Attempt
 from changecal.sdk.results import Mapping, MappingRef
-from changecal.sdk.wire import _param, _retry_after
+from changecal.sdk.wire import _param, _retry_after, non_finite
 
 API_PREFIX = "/api/v1"
 USER_AGENT = "changecal-sdk/0.1"
@@ -83,6 +90,11 @@ class HttpClient:
                  params: dict[str, Any] | None = None, text: bool = False) -> Any:
         """One API call with retries; returns the decoded JSON (the body's text with ``text``)
         or raises ChangeCalError."""
+        bad = non_finite(json)
+        if bad is not None:    # JSON has no NaN: say which field, as the service's 422 would
+            field, value = bad
+            raise ValidationError(f"{field}: {value!r} is not a finite number",
+                                  errors=[FieldError(field, "must be a finite number")])
         headers: dict[str, str] = {}
         if method != "GET":
             # One key per call, the same for all its retries: the service replays the answer.

@@ -3,6 +3,7 @@ the Retry-After header."""
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Iterable
 from collections.abc import Mapping as _MappingABC
@@ -41,6 +42,24 @@ def _num(value: Any) -> Any:
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         return float(value)
     return value
+
+
+def non_finite(body: Any, path: str = "") -> tuple[str, float] | None:
+    """The first number in a JSON body that JSON cannot carry (NaN, ±infinity), with its
+    field as the service would name it (``readings.us1[2]``, ``position``); None if none."""
+    if isinstance(body, float):
+        return None if math.isfinite(body) else (path or "body", body)
+    if isinstance(body, _MappingABC):
+        for k, v in body.items():
+            found = non_finite(v, f"{path}.{k}" if path else str(k))
+            if found is not None:
+                return found
+    elif isinstance(body, list | tuple):
+        for i, v in enumerate(body):
+            found = non_finite(v, f"{path}[{i}]")
+            if found is not None:
+                return found
+    return None
 
 
 def _param(value: Any) -> Any:
