@@ -5,7 +5,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
-PORT ?= 8000
+# CHANGECAL_PORT (the service's own setting) is the default of PORT; VIEW_PORT: the 3D view
+PORT ?= $(or $(CHANGECAL_PORT),8000)
+VIEW_PORT ?= 8080
 # In CI the PostgreSQL tests run against the local server; locally they skip unless it is set.
 ifeq ($(CI),true)
 TEST_POSTGRES_URL ?= postgresql+psycopg://postgres@127.0.0.1:5432/test
@@ -34,7 +36,7 @@ frontend: $(FRONT_STAMP)
 
 # The service with the browser app, and the simulated cell with its 3D view.
 run: $(STAMP) migrate frontend
-	$(BIN)/python -m sim.launch --host $(HOST) --port $(PORT)
+	$(BIN)/python -m sim.launch --host $(HOST) --port $(PORT) --view-port $(VIEW_PORT)
 
 # The service alone.
 serve: $(STAMP) migrate frontend

@@ -9,11 +9,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import subprocess
 import sys
 from collections.abc import Sequence
 
 from changecal.localserver import wait_healthy
+
+
+def port_taken(host: str, port: int) -> bool:
+    """Whether something listens on ``host:port`` already."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+        probe.settimeout(0.5)
+        return probe.connect_ex((host, port)) == 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -28,6 +36,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     url = f"http://{args.host}:{args.port}"
     view_url = f"http://{args.host}:{args.view_port}"
+    # a port in use would not fail loudly: viser moves to the next free one while the app
+    # links to this one (another cell's view), and the service would not start
+    taken = [f"{args.port} (the service: PORT=… or --port)"] if port_taken(args.host, args.port) else []
+    if not args.no_cell and port_taken(args.host, args.view_port):
+        taken.append(f"{args.view_port} (the 3D view: VIEW_PORT=… or --view-port)")
+    if taken:
+        raise SystemExit("port " + " and ".join(taken) + " is in use on "
+                         f"{args.host}: choose another, e.g. make run PORT=8123 VIEW_PORT=8081")
     env = {**os.environ, "CHANGECAL_VIEW_URL": "" if args.no_cell else view_url}
     service = subprocess.Popen(
         [sys.executable, "-m", "changecal.cli", "serve", "--host", args.host,
