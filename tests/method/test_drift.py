@@ -336,3 +336,14 @@ def test_older_tuples_are_judged_only_by_a_function_that_knows_enough(errors, t1
         assert can_judge(errors, tolerance=lo) == (float(np.median(errors)) <= lo)
     assert can_judge([], tolerance=0.0)
     assert not can_judge([math.nan], tolerance=1e9)
+
+
+@given(st.floats(min_value=-500.0, max_value=500.0).filter(lambda v: abs(v) > 1e-6))
+def test_only_residuals_inside_the_learned_tuples_count_towards_the_tilt(x):
+    """Before any tuple, and beyond the tuples, the slope is guessed: side 0, so a wrong
+    initial slope (misses of both signs by side while learning) never alarms as a shape."""
+    initial = fit(np.zeros(0), np.zeros(0), kind="linear")
+    assert residual(initial, x, 0.5 * x, noise_band=1.0, lo=-500, hi=500).side == 0
+    fn = fit(np.array([-100.0, 100.0]), np.array([-50.0, 50.0]), kind="linear")
+    r = residual(fn, x, 0.5 * x, noise_band=1.0, lo=-500, hi=500)
+    assert r.side == (int(np.sign(x)) if abs(x) <= 100.0 else 0)

@@ -21,6 +21,8 @@ the reference: on both sides the part lies further from it than estimated (the s
 less per unit of x than learned), or on both sides nearer. The signed sums cancel those; two
 more sums watch the *tilt* ``t = z · sign(x)`` with the same ``k`` and ``h`` (``t`` is as
 unit normal as ``z`` while nothing changes), and alarm with kind ``shape``, ``direction`` 0.
+Only residuals inside the learned tuples count towards them: beyond those the slope is the
+initial guess or extrapolated, never learned, so a miss there is no change of it.
 
 A confirmed estimate's residual is 0 by construction (its ``x`` *is* ``f_est⁻¹(s)``): it
 carries the information "the estimate was right", and it pulls the sums back. That is what
@@ -96,7 +98,8 @@ class Residual:
     ``x_residual`` in task units (measured x − estimated x), ``s_residual`` in signal units
     (measured s − f_est(x)), ``z`` standardised, ``informative`` False for a confirmed estimate
     (its residual is 0 by construction); ``side`` the sign of x (which side of the reference
-    the tuple lies on: −1, 0 or +1).
+    the tuple lies on: −1 or +1), 0 at the reference and outside the function's knots (where
+    its slope was never learned).
     """
 
     x_residual: float
@@ -131,9 +134,14 @@ def residual(fn: Any, x: float, s: float, *, noise_band: float, lo: float, hi: f
     z = float(np.clip(dx / sigma, -Z_CLIP, Z_CLIP)) if informative else 0.0
     within = (min(abs(tolerance) / sigma, 1e6)
               if not informative and math.isfinite(tolerance) else 0.0)
+    # the side of the reference counts towards the tilt only inside the learned tuples: beyond
+    # them (and before any) the slope is the initial guess or extrapolated, and a residual
+    # there says the slope was never learned, not that it changed
+    knots = np.asarray(getattr(fn, "x_knots", ()), dtype=float)
+    learned = knots.size > 1 and math.isfinite(x) and bool(knots[0] <= x <= knots[-1])
     return Residual(x_residual=dx if informative else 0.0,
                     s_residual=(s - s_est) if informative else 0.0, z=z,
-                    informative=informative, side=int(np.sign(x)) if math.isfinite(x) else 0,
+                    informative=informative, side=int(np.sign(x)) if learned else 0,
                     within=within)
 
 
