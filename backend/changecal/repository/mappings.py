@@ -9,6 +9,7 @@ from typing import Any
 
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.attributes import set_committed_value
 
 from changecal import models as m
 from changecal.errors import Gone, NotFound
@@ -80,14 +81,25 @@ def mapping_name_taken(session: Session, *, name: str, except_id: int | None = N
     return session.scalars(stmt).first() is not None
 
 
-def bump_revision(session: Session, *, mapping: m.Mapping, at: datetime) -> None:
-    """Mark the mapping changed: the cached fitted function of every process goes stale."""
-    session.execute(
+def bump_revision(session: Session, *, mapping: m.Mapping, at: datetime,
+                  fresh: tuple[str, ...] = ()) -> None:
+    """Mark the mapping changed: the cached fitted function of every process goes stale.
+
+    One UPDATE … RETURNING (SQLite >= 3.35, PostgreSQL): the new revision and ``updated_at``,
+    and the columns named in ``fresh`` as they stand once the UPDATE holds the row (on
+    PostgreSQL its lock: a value another transaction committed meanwhile is the one seen),
+    are set on ``mapping`` as loaded, without a SELECT after it. Pending changes of the
+    session are flushed first (autoflush), so what comes back includes them."""
+    names = ("revision", "updated_at", *fresh)
+    row = session.execute(
         update(m.Mapping)
         .where(m.Mapping.id == mapping.id)
         .values(revision=m.Mapping.revision + 1, updated_at=at)
-    )
-    session.refresh(mapping, ["revision", "updated_at"])
+        .returning(*(getattr(m.Mapping, n) for n in names))
+        .execution_options(synchronize_session=False)
+    ).one()
+    for name, value in zip(names, row, strict=True):
+        set_committed_value(mapping, name, value)
 
 
 def config_at(session: Session, *, mapping_id: int, at: datetime) -> dict[str, Any] | None:

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Double, case, func, literal, select, update
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.attributes import set_committed_value
 
 from changecal import models as m
 from changecal.errors import NotFound
@@ -54,9 +55,11 @@ def active_tuple_columns(
 
 def bump_tuples_epoch(session: Session, *, mapping: m.Mapping) -> None:
     """Tuples were retired, restored or re-weighted: cached tuple arrays must be read afresh."""
-    session.execute(update(m.Mapping).where(m.Mapping.id == mapping.id)
-                    .values(tuples_epoch=m.Mapping.tuples_epoch + 1))
-    session.refresh(mapping, ["tuples_epoch"])
+    epoch = session.execute(update(m.Mapping).where(m.Mapping.id == mapping.id)
+                            .values(tuples_epoch=m.Mapping.tuples_epoch + 1)
+                            .returning(m.Mapping.tuples_epoch)
+                            .execution_options(synchronize_session=False)).scalar_one()
+    set_committed_value(mapping, "tuples_epoch", epoch)
 
 
 def active_tuples_before(session: Session, *, mapping_id: int, before_id: int

@@ -174,7 +174,8 @@ class Attempts:
                               actor=actor, attempt_id=row.id, measured_with=ref,
                               x_uncertainty=uncertainty)
                 session.flush()
-                repo.bump_revision(session, mapping=mapping, at=now)
+                repo.bump_revision(session, mapping=mapping, at=now,
+                                   fresh=("drift_monitor",))
                 self.uow.event(session, at=now, actor=actor, kind="tuple.added",
                                mapping_id=mapping.id, subject="tuple", subject_id=t.id, x=t.x,
                                s=t.s, x_uncertainty=t.x_uncertainty, source=source,

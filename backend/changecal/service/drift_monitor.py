@@ -41,8 +41,9 @@ class DriftMonitor:
         """Feed the drift monitor one learned tuple's residual against the function it was
         learned with; on an alarm open (or escalate) a drift episode and act per the policy;
         after enough quiet tuples resolve the open episode. Runs in the learning transaction,
-        after the revision bump (which locks the mapping's row on PostgreSQL)."""
-        session.refresh(mapping, ["drift_monitor"])
+        after the revision bump (which locks the mapping's row on PostgreSQL): the caller bumps
+        it with ``fresh=("drift_monitor",)``, so that the monitor's state read here is the one
+        the lock holds (``repo.bump_revision``), not the one read before it."""
         r = md.residual(fn_before, tuple_row.x, tuple_row.s, noise_band=mapping.noise_band,
                         lo=mapping.range_lo, hi=mapping.range_hi, informative=informative,
                         tolerance=tuple_row.x_uncertainty)

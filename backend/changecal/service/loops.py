@@ -96,7 +96,7 @@ class Loops:
                            dropped_reasons=[d.reason for d in unwound.dropped])
             if added:
                 session.flush()
-                repo.bump_revision(session, mapping=mapping, at=at)
+                repo.bump_revision(session, mapping=mapping, at=at, fresh=("drift_monitor",))
                 self.uow.event(session, at=at, actor=actor, kind="tuple.added",
                                mapping_id=mapping.id, subject="loop", subject_id=row.id,
                                source="corrective_loop", count=len(added),
