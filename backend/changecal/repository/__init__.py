@@ -16,7 +16,7 @@ from changecal.repository.drift import (
     open_drift_episodes,
 )
 from changecal.repository.events import (
-    add_event,
+    add_events,
     delete_idempotency_before,
     get_idempotency,
     last_event_id,
@@ -118,7 +118,7 @@ __all__ = [
     "pending_steps",
     "finished_attempt_outcomes",
     "finished_loop_outcomes",
-    "add_event",
+    "add_events",
     "list_events",
     "last_event_id",
     "get_idempotency",

@@ -6,27 +6,16 @@ from collections.abc import Sequence
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, func, insert, select
 from sqlalchemy.orm import Session
 
 from changecal import models as m
 
 
-def add_event(
-    session: Session,
-    *,
-    at: datetime,
-    actor: str,
-    kind: str,
-    mapping_id: int | None,
-    subject: str,
-    subject_id: int | None,
-    data: dict[str, Any],
-) -> m.Event:
-    ev = m.Event(at=at, actor=actor, kind=kind, mapping_id=mapping_id, subject=subject,
-                 subject_id=subject_id, data=data)
-    session.add(ev)
-    return ev
+def add_events(session: Session, *, rows: list[dict[str, Any]]) -> None:
+    """Events (dicts of their fields: at, actor, kind, mapping_id, subject, subject_id,
+    data) in one INSERT."""
+    session.execute(insert(m.Event), rows)
 
 
 def list_events(

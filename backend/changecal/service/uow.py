@@ -79,11 +79,25 @@ def write_errors() -> Iterator[None]:
         raise Conflict("the change conflicts with one made at the same moment; retry") from None
 
 
+#: ``session.info`` key of the event-log entries a write made, inserted at its end.
+_EVENTS = "changecal.events"
+
+
 def event(session: Session, *, at: datetime, actor: str, kind: str, mapping_id: int | None,
           subject: str, subject_id: int | None, **data: Any) -> None:
-    """One entry of the event log, in the transaction of the change it records."""
-    repo.add_event(session, at=at, actor=actor, kind=kind, mapping_id=mapping_id,
-                   subject=subject, subject_id=subject_id, data=data)
+    """One entry of the event log, in the transaction of the change it records: kept with
+    the session and inserted with the write's other entries in one statement when the write
+    ends (:func:`flush_events`), in the order they were made."""
+    session.info.setdefault(_EVENTS, []).append(dict(
+        at=at, actor=actor, kind=kind, mapping_id=mapping_id, subject=subject,
+        subject_id=subject_id, data=data))
+
+
+def flush_events(session: Session) -> None:
+    """Insert the event-log entries the session holds (one executemany), before it commits."""
+    rows = session.info.pop(_EVENTS, None)
+    if rows:
+        repo.add_events(session, rows=rows)
 
 
 class UnitOfWork:
@@ -124,11 +138,8 @@ class UnitOfWork:
         out: type[T],
         work: Callable[[Session, datetime], T],
     ) -> T:
-        if idem is not None:
-            with self.db.read() as session:
-                replay = self._replay(session, actor=actor, idem=idem, out=out)
-            if replay is not None:
-                return replay
+        # the key is looked up once, in the write transaction: the look-up that counts (a
+        # retry that comes while the first request is still writing waits for its answer)
         try:
             with self.db.write() as session:
                 if idem is not None:
@@ -145,6 +156,7 @@ class UnitOfWork:
                             response=result.model_dump(mode="json"),
                         )
                     )
+                flush_events(session)
         except IntegrityError:
             if idem is not None:   # the same key at the same moment: the first one's answer
                 with self.db.read() as session:
@@ -159,6 +171,7 @@ class UnitOfWork:
         streams are told only when it changed something (``work`` returns what it did)."""
         with write_errors(), self.db.write() as session:
             done = work(session, utcnow())
+            flush_events(session)
         if done:
             self.notifier.notify()
         return done
@@ -174,6 +187,7 @@ class UnitOfWork:
             token = _TRANSACTION.set((id(self), session, utcnow()))
             try:
                 yield session
+                flush_events(session)
             finally:
                 _TRANSACTION.reset(token)
         self.notifier.notify()
