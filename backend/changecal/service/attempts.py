@@ -39,11 +39,18 @@ class Attempts:
         self.monitor = monitor
         self.settings = settings
 
-    def public(self, session: Session, row: m.Attempt) -> sc.AttemptPublic:
-        """The attempt as the API shows it."""
-        ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
-        p_ref = ref.position if ref else 0.0
-        tuple_id = repo.attempt_tuple_ids(session, attempt_ids=[row.id]).get(row.id)
+    def public(self, session: Session, row: m.Attempt, *, known: tuple[float, int | None] |
+               None = None) -> sc.AttemptPublic:
+        """The attempt as the API shows it. A write passes what it has in hand as ``known``:
+        (the position of the attempt's reference, 0 without one; the id of its tuple, None
+        if it has none), so that nothing it just wrote is read back."""
+        if known is None:
+            ref = (repo.get_reference(session, reference_id=row.reference_id)
+                   if row.reference_id else None)
+            p_ref = ref.position if ref else 0.0
+            tuple_id = repo.attempt_tuple_ids(session, attempt_ids=[row.id]).get(row.id)
+        else:
+            p_ref, tuple_id = known
         pure = pure_attempt(row)
         return sc.AttemptPublic(
             id=row.id, number=row.number, mapping_id=row.mapping_id, state=row.state,
@@ -55,8 +62,7 @@ class Attempts:
             readings_advised=row.readings_advised, advice=row.advice,
             right_first_time=row.right_first_time, reason=row.reason, tuple_id=tuple_id,
             **Applied.from_json(row.offsets, row.reference_id).public(),
-            steps=[sc.GuidanceStepPublic.model_validate(st, from_attributes=True)
-                   for st in row.steps],
+            steps=[step_public(st, row.number) for st in row.steps],
             actor=row.actor, created_at=row.created_at, updated_at=row.updated_at,
             finished_at=row.finished_at,
         )
@@ -79,7 +85,7 @@ class Attempts:
                 x_est=est.x_est, clamped=est.clamped, expected_error=est.expected_error,
                 check_by=mapping.check_by, reference_id=mapping.reference_id,
                 offsets={"offsets": est.offsets, "offset_s": est.offset_s}, actor=actor,
-                created_at=now, updated_at=now,
+                created_at=now, updated_at=now, steps=[],
             )
             session.add(row)
             session.flush()
@@ -90,9 +96,9 @@ class Attempts:
                            change_detected=est.change_detected, readings_used=est.readings_used,
                            readings_advised=est.readings_advised)
             learn_noise(session, mapping, combined, at=now)
-            session.flush()
-            session.refresh(row)
-            return self.public(session, row).model_copy(
+            session.flush()   # the new step's id; the view is built from the rows in hand
+            p_ref = mapping.p_ref if row.reference_id is not None else None
+            return self.public(session, row, known=(p_ref or 0.0, None)).model_copy(
                 update={"ignored_channels": list(combined.ignored)})
 
         return self.uow.write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
@@ -122,8 +128,8 @@ class Attempts:
                 st.answered_at = at
         if kind is not None and not any(st.status == "pending" and st.kind == kind
                                          for st in row.steps):
-            session.add(m.GuidanceStep(attempt_id=row.id, mapping_id=mapping.id, kind=kind,
-                                       prompt=prompt, status="pending", created_at=at))
+            row.steps.append(m.GuidanceStep(attempt_id=row.id, mapping_id=mapping.id, kind=kind,
+                                            prompt=prompt, status="pending", created_at=at))
 
     def _transition(
         self, attempt_id: int, *, actor: str, idem: IdempotencyKey | None, kind: str,
@@ -158,6 +164,7 @@ class Attempts:
                            subject="attempt", subject_id=row.id, state_from=before.state,
                            state_to=after.state, **event_data)
             learned = after.learned_tuple
+            tuple_id: int | None = None   # an attempt not learned before has no tuple yet
             if learned is not None and before.learned_tuple is None:
                 x, s, source = learned
                 if mapping.deleted_at is not None:
@@ -182,9 +189,11 @@ class Attempts:
                                attempt_id=row.id)
                 self.monitor.watch(session, mapping=mapping, fn_before=fn_before, tuple_row=t,
                                    informative=not after.censored, at=now, actor=actor)
-            session.flush()
-            session.refresh(row)
-            return self.public(session, row)
+                tuple_id = t.id
+            session.flush()   # new steps' ids; the view is built from the rows in hand
+            if before.learned_tuple is not None:   # its tuple was learned before: read it
+                return self.public(session, row)
+            return self.public(session, row, known=(ref.position if ref else 0.0, tuple_id))
 
         return self.uow.write(actor=actor, idem=idem, out=sc.AttemptPublic, work=work)
 
@@ -293,6 +302,16 @@ class Attempts:
             return [row.id for row in rows]
 
         return self.uow.sweep(work)
+
+
+def step_public(st: m.GuidanceStep, attempt_number: int) -> sc.GuidanceStepPublic:
+    """A guidance step as the API shows it, with its attempt's number as given (a step just
+    written has its number expired, a column_property: not read back for it)."""
+    return sc.GuidanceStepPublic(
+        id=st.id, attempt_id=st.attempt_id, attempt_number=attempt_number,
+        mapping_id=st.mapping_id, kind=st.kind, prompt=st.prompt, status=st.status,
+        answer=st.answer, answered_by=st.answered_by, created_at=st.created_at,
+        answered_at=st.answered_at)
 
 
 def pure_attempt(row: m.Attempt) -> method.Attempt:

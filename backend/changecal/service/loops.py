@@ -33,9 +33,12 @@ class Loops:
         self.monitor = monitor
         self.seen = seen
 
-    def public(self, session: Session, row: m.CorrectiveLoop) -> sc.LoopPublic:
-        """The corrective loop as the API shows it."""
-        learned = repo.loop_tuple_counts(session, loop_ids=[row.id]).get(row.id, 0)
+    def public(self, session: Session, row: m.CorrectiveLoop, *,
+               learned: int | None = None) -> sc.LoopPublic:
+        """The corrective loop as the API shows it. A write passes the tuples it learned as
+        ``learned`` (a loop that was running has no others), so that nothing is read back."""
+        if learned is None:
+            learned = repo.loop_tuple_counts(session, loop_ids=[row.id]).get(row.id, 0)
         applied = sum(st.move or 0.0 for st in row.steps)
         return sc.LoopPublic(
             id=row.id, number=row.number, mapping_id=row.mapping_id, status=row.status,
@@ -57,7 +60,9 @@ class Loops:
     def _apply_step(self, session: Session, *, mapping: m.Mapping, row: m.CorrectiveLoop,
                     step: method.LoopStep, s: float, readings: dict[str, float],
                     correction: float, at: datetime, actor: str,
-                    readings_used: int = 1) -> None:
+                    readings_used: int = 1) -> int:
+        """Record the step on the running loop; returns the tuples it learned (when the loop
+        aligned and unwound)."""
         state = step.state
         row.state = state.to_dict()
         row.status = state.status
@@ -66,9 +71,10 @@ class Loops:
         row.next_move = step.move
         row.updated_at = at
         k = len(row.steps)
-        session.add(m.LoopStep(loop_id=row.id, k=k, correction=correction, reading=s,
-                               readings=readings, readings_used=readings_used, move=step.move,
-                               method=step.method, at=at))
+        row.steps.append(m.LoopStep(loop_id=row.id, k=k, correction=correction, reading=s,
+                                    readings=readings, readings_used=readings_used,
+                                    move=step.move, method=step.method, at=at))
+        added: list[m.CalibrationTuple] = []
         if state.status != method.LoopStatus.RUNNING:
             row.finished_at = at
             self.uow.event(session, at=at, actor=actor, kind=f"loop.{state.status}",
@@ -108,6 +114,7 @@ class Loops:
             # a loop that ended while a drift episode was open is no clean success (/stats)
             open_ep = repo.open_drift_episode(session, mapping_id=mapping.id)
             row.drift_episode_id = open_ep.id if open_ep is not None else None
+        return len(added)
 
     def start_loop(self, mapping_id: int, raw_readings: dict[str, Any], *, actor: str,
                    idem: IdempotencyKey | None = None) -> sc.LoopPublic:
@@ -130,19 +137,18 @@ class Loops:
                                                            kind="loop"),
                                    moves=0, reference_id=mapping.reference_id,
                                    offsets=applied.to_json(), actor=actor, created_at=now,
-                                   updated_at=now)
+                                   updated_at=now, steps=[])
             session.add(row)
             session.flush()
             self.uow.event(session, at=now, actor=actor, kind="loop.started",
                            mapping_id=mapping.id, subject="loop", subject_id=row.id, s=s0,
                            move=step.move)
-            self._apply_step(session, mapping=mapping, row=row, step=step, s=s0,
-                             readings=readings, correction=0.0, at=now, actor=actor,
-                             readings_used=combined.used)
+            learned = self._apply_step(session, mapping=mapping, row=row, step=step, s=s0,
+                                       readings=readings, correction=0.0, at=now, actor=actor,
+                                       readings_used=combined.used)
             learn_noise(session, mapping, combined, at=now)
-            session.flush()
-            session.refresh(row)
-            return self.public(session, row).model_copy(
+            session.flush()   # the step's id; the view is built from the rows in hand
+            return self.public(session, row, learned=learned).model_copy(
                 update={"ignored_channels": list(combined.ignored)})
 
         return self.uow.write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
@@ -182,14 +188,13 @@ class Loops:
             except method.TransitionError as exc:
                 raise Conflict(str(exc)) from None
             row.moves += 1
-            self._apply_step(session, mapping=mapping, row=row, step=step, s=s,
-                             readings=readings, correction=correction, at=now, actor=actor,
-                             readings_used=combined.used)
+            learned = self._apply_step(session, mapping=mapping, row=row, step=step, s=s,
+                                       readings=readings, correction=correction, at=now,
+                                       actor=actor, readings_used=combined.used)
             if mapping.deleted_at is None:
                 learn_noise(session, mapping, combined, at=now)
-            session.flush()
-            session.refresh(row)
-            return self.public(session, row).model_copy(
+            session.flush()   # the step's id; the view is built from the rows in hand
+            return self.public(session, row, learned=learned).model_copy(
                 update={"ignored_channels": list(combined.ignored)})
 
         return self.uow.write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
@@ -211,8 +216,7 @@ class Loops:
                            mapping_id=row.mapping_id, subject="loop", subject_id=row.id,
                            reason=reason)
             session.flush()
-            session.refresh(row)
-            return self.public(session, row)
+            return self.public(session, row, learned=0)   # it was running: nothing learned
 
         return self.uow.write(actor=actor, idem=idem, out=sc.LoopPublic, work=work)
 
