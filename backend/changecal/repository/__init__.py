@@ -24,6 +24,7 @@ from changecal.repository.events import (
 )
 from changecal.repository.executions import (
     attempt_tuple_ids,
+    attempt_with_mapping,
     finished_attempt_outcomes,
     finished_loop_outcomes,
     get_attempt,
@@ -32,6 +33,8 @@ from changecal.repository.executions import (
     list_attempts,
     list_loops,
     loop_tuple_counts,
+    loop_with_mapping,
+    mapping_of,
     open_attempts,
     pending_steps,
     running_loops,
@@ -48,9 +51,11 @@ from changecal.repository.mappings import (
     list_references,
     mapping_name_taken,
     mapping_names,
+    mapping_with_offsets,
     mappings_in_cell,
     newest_references,
     next_number,
+    references_by_id,
 )
 from changecal.repository.sensors import (
     get_sensor,
@@ -81,6 +86,7 @@ from changecal.repository.tuples import (
 
 __all__ = [
     "get_mapping",
+    "mapping_with_offsets",
     "next_number",
     "active_tuple_points",
     "running_loops",
@@ -107,6 +113,9 @@ __all__ = [
     "get_reference",
     "list_references",
     "get_attempt",
+    "attempt_with_mapping",
+    "loop_with_mapping",
+    "mapping_of",
     "list_attempts",
     "attempt_tuple_ids",
     "get_loop",
@@ -134,6 +143,7 @@ __all__ = [
     "sensor_history",
     "sensor_updates_of_kind",
     "newest_references",
+    "references_by_id",
     "active_attempt_tuples_since",
     "last_inlier_reading",
 ]

@@ -41,6 +41,51 @@ def get_attempt(session: Session, *, attempt_id: int, for_update: bool = False) 
     return row
 
 
+def attempt_with_mapping(session: Session, *, attempt_id: int, for_update: bool = False
+                         ) -> tuple[m.Attempt, m.Mapping, m.Reference | None]:
+    """An attempt, its mapping (deleted or not) and the reference it was made against, in one
+    SELECT (its steps follow with it); ``for_update`` locks the attempt's row only."""
+    stmt = (select(m.Attempt, m.Mapping, m.Reference)
+            .join(m.Mapping, m.Mapping.id == m.Attempt.mapping_id)
+            .outerjoin(m.Reference, m.Reference.id == m.Attempt.reference_id)
+            .where(m.Attempt.id == attempt_id))
+    if for_update:
+        stmt = stmt.with_for_update(of=m.Attempt)
+    row = session.execute(stmt).one_or_none()
+    if row is None:
+        raise NotFound(f"attempt {attempt_id} does not exist", field="attempt_id")
+    return row[0], row[1], row[2]
+
+
+def loop_with_mapping(session: Session, *, loop_id: int, for_update: bool = False
+                      ) -> tuple[m.CorrectiveLoop, m.Mapping, m.Reference | None]:
+    """A corrective loop, its mapping (deleted or not) and the reference it started against,
+    in one SELECT (its steps follow with it); ``for_update`` locks the loop's row only."""
+    stmt = (select(m.CorrectiveLoop, m.Mapping, m.Reference)
+            .join(m.Mapping, m.Mapping.id == m.CorrectiveLoop.mapping_id)
+            .outerjoin(m.Reference, m.Reference.id == m.CorrectiveLoop.reference_id)
+            .where(m.CorrectiveLoop.id == loop_id))
+    if for_update:
+        stmt = stmt.with_for_update(of=m.CorrectiveLoop)
+    row = session.execute(stmt).one_or_none()
+    if row is None:
+        raise NotFound(f"corrective loop {loop_id} does not exist", field="loop_id")
+    return row[0], row[1], row[2]
+
+
+def mapping_of(session: Session, *, attempt_id: int | None = None,
+               loop_id: int | None = None) -> m.Mapping | None:
+    """The mapping (deleted or not) of an attempt or a corrective loop, in one SELECT."""
+    if attempt_id is not None:
+        owner, key = m.Attempt, attempt_id
+    elif loop_id is not None:
+        owner, key = m.CorrectiveLoop, loop_id
+    else:
+        return None
+    return session.scalars(select(m.Mapping).join(owner, owner.mapping_id == m.Mapping.id)
+                           .where(owner.id == key)).one_or_none()
+
+
 def list_attempts(
     session: Session, *, mapping_id: int, state: str | None = None, limit: int, offset: int
 ) -> Sequence[m.Attempt]:

@@ -36,6 +36,19 @@ def get_mapping(
     return row
 
 
+def mapping_with_offsets(session: Session, *, mapping_id: int
+                         ) -> tuple[m.Mapping, dict[str, float]]:
+    """A mapping (not deleted) and the applied offsets of its cell's tracked sensors
+    ({channel: offset}, as ``sensor_offsets``), in one SELECT (the sensors outer-joined)."""
+    rows = session.execute(
+        select(m.Mapping, m.Sensor.channel, m.Sensor.offset)
+        .outerjoin(m.Sensor, m.Sensor.cell == m.Mapping.cell)
+        .where(m.Mapping.id == mapping_id, m.Mapping.deleted_at.is_(None))).all()
+    if not rows:
+        get_mapping(session, mapping_id=mapping_id)   # raises: deleted (410) or missing (404)
+    return rows[0][0], {r[1]: float(r[2]) for r in rows if r[1] is not None}
+
+
 def next_number(session: Session, *, mapping_id: int, kind: str) -> int:
     """The next attempt's (``kind="attempt"``) or corrective loop's (``"loop"``) number within
     the mapping: 1, 2, … One UPDATE of the mapping's row, which holds its lock to the end of the
@@ -131,6 +144,14 @@ def count_pending_steps(session: Session, *, mapping_ids: Sequence[int]) -> dict
 
 def get_reference(session: Session, *, reference_id: int) -> m.Reference | None:
     return session.get(m.Reference, reference_id)
+
+
+def references_by_id(session: Session, *, reference_ids: Sequence[int]
+                     ) -> Sequence[m.Reference]:
+    """References by id, in one SELECT."""
+    if not reference_ids:
+        return []
+    return session.scalars(select(m.Reference).where(m.Reference.id.in_(reference_ids))).all()
 
 
 def list_references(session: Session, *, mapping_id: int, limit: int | None = None,

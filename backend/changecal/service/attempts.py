@@ -72,9 +72,10 @@ class Attempts:
         self.fits.warm(mapping_id=mapping_id)
 
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
-            mapping = repo.get_mapping(session, mapping_id=mapping_id)
+            mapping, sensors = repo.mapping_with_offsets(session, mapping_id=mapping_id)
             require_case(mapping, loop=False)
-            est, combined = self.estimates.estimate_for(session, mapping, readings, "attempt")
+            est, combined = self.estimates.estimate_for(session, mapping, readings, "attempt",
+                                                        sensors)
             pure = method.start_attempt(est.x_est, est.s,
                                         check_by_person=mapping.check_by == "person")
             row = m.Attempt(
@@ -139,10 +140,9 @@ class Attempts:
         self.fits.warm(attempt_id=attempt_id)
 
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
-            row = repo.get_attempt(session, attempt_id=attempt_id, for_update=True)
-            mapping = repo.get_mapping(session, mapping_id=row.mapping_id, include_deleted=True)
+            row, mapping, ref = repo.attempt_with_mapping(session, attempt_id=attempt_id,
+                                                          for_update=True)
             before = pure_attempt(row)
-            ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
             try:
                 after = action(mapping, row, before, ref.position if ref else 0.0)
             except method.TransitionError as exc:

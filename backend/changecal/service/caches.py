@@ -192,13 +192,11 @@ class Fits:
         SQLite that lock is the whole database's). Errors are left to the write itself."""
         try:
             with self.db.read() as session:
-                if loop_id is not None:
-                    mapping_id = repo.get_loop(session, loop_id=loop_id).mapping_id
-                if attempt_id is not None:
-                    mapping_id = repo.get_attempt(session, attempt_id=attempt_id).mapping_id
-                if mapping_id is None:
+                mapping = (repo.mapping_of(session, attempt_id=attempt_id, loop_id=loop_id)
+                           if mapping_id is None else
+                           repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True))
+                if mapping is None:
                     return
-                mapping = repo.get_mapping(session, mapping_id=mapping_id, include_deleted=True)
                 self.fitted(session, mapping)
         except (NotFound, OperationalError):
             return

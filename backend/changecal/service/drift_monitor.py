@@ -37,10 +37,11 @@ class DriftMonitor:
 
     def watch(self, session: Session, *, mapping: m.Mapping,
               fn_before: method.FittedFunction, tuple_row: m.CalibrationTuple,
-              informative: bool, at: datetime, actor: str) -> None:
+              informative: bool, at: datetime, actor: str) -> m.DriftEpisode | None:
         """Feed the drift monitor one learned tuple's residual against the function it was
         learned with; on an alarm open (or escalate) a drift episode and act per the policy;
-        after enough quiet tuples resolve the open episode. Runs in the learning transaction,
+        after enough quiet tuples resolve the open episode; returns the open episode after it
+        (None: none is open). Runs in the learning transaction,
         after the revision bump (which locks the mapping's row on PostgreSQL): the caller bumps
         it with ``fresh=("drift_monitor",)``, so that the monitor's state read here is the one
         the lock holds (``repo.bump_revision``), not the one read before it."""
@@ -51,10 +52,11 @@ class DriftMonitor:
                                          tuple_row.id)
         mapping.drift_monitor = monitor.to_dict()
         episode = repo.open_drift_episode(session, mapping_id=mapping.id)
+        after = episode
         if alarm is not None:
             if episode is None:
-                self.open_episode(session, mapping=mapping, alarm=alarm, fn=fn_before, at=at,
-                                  actor=actor)
+                after = self.open_episode(session, mapping=mapping, alarm=alarm, fn=fn_before,
+                                          at=at, actor=actor)
             else:
                 self._escalate(session, mapping=mapping, episode=episode, alarm=alarm,
                                fn=fn_before, at=at, actor=actor)
@@ -65,6 +67,9 @@ class DriftMonitor:
             if episode.proposal is None and episode.quiet >= DRIFT_QUIET_TO_RESOLVE:
                 self._resolve(session, mapping=mapping, episode=episode, at=at,
                               actor=actor)
+        if after is not None and after.status != "open":   # it ended here: any other open?
+            after = repo.open_drift_episode(session, mapping_id=mapping.id)
+        return after
 
     def open_episode(self, session: Session, *, mapping: m.Mapping, alarm: md.DriftAlarm,
                      fn: method.FittedFunction, at: datetime, actor: str,

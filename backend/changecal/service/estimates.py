@@ -29,11 +29,13 @@ class Estimates:
         self.seen = seen
 
     def estimate_for(self, session: Session, mapping: m.Mapping, readings: dict[str, Any],
-                     source: str = "estimate") -> tuple[sc.EstimatePublic, mr.CombinedReadings]:
+                     source: str = "estimate", sensors: dict[str, float] | None = None
+                     ) -> tuple[sc.EstimatePublic, mr.CombinedReadings]:
+        """``sensors``: the cell's applied offsets, if read with the mapping."""
         combined, s_raw = combine(mapping, readings)
         self.seen.saw(mapping, combined.values, source)  # also before the first reference exists
         p_ref, s_ref = require_reference(mapping)
-        applied = applied_offsets(session, mapping)
+        applied = applied_offsets(session, mapping, sensors)
         s = finite(s_raw - applied.offset_s - s_ref, "readings")
         fn = self.fits.fitted(session, mapping)
         est = method.estimate(fn, s, noise_band=mapping.noise_band, lo=mapping.range_lo,
@@ -50,5 +52,9 @@ class Estimates:
         ), combined
 
     def estimate(self, mapping_id: int, readings: dict[str, Any]) -> sc.EstimatePublic:
-        return self.uow.read(lambda s: self.estimate_for(
-            s, repo.get_mapping(s, mapping_id=mapping_id), readings)[0])
+        def work(session: Session) -> sc.EstimatePublic:
+            # one SELECT: the mapping (its revision keys the cached fit) and its cell's offsets
+            mapping, sensors = repo.mapping_with_offsets(session, mapping_id=mapping_id)
+            return self.estimate_for(session, mapping, readings, sensors=sensors)[0]
+
+        return self.uow.read(work)

@@ -108,11 +108,14 @@ class Loops:
                                source="corrective_loop", count=len(added),
                                tuples=[[t.x, t.s] for t in added])
                 # one residual per loop: its tuples share one root, they are not independent
-                self.monitor.watch(session, mapping=mapping, fn_before=fn_before,
-                                   tuple_row=added[0], informative=True, at=at, actor=actor)
+                open_ep = self.monitor.watch(session, mapping=mapping, fn_before=fn_before,
+                                             tuple_row=added[0], informative=True, at=at,
+                                             actor=actor)
         if state.status != method.LoopStatus.RUNNING:
-            # a loop that ended while a drift episode was open is no clean success (/stats)
-            open_ep = repo.open_drift_episode(session, mapping_id=mapping.id)
+            # a loop that ended while a drift episode was open is no clean success (/stats);
+            # the monitor tells which is open if it ran, else it is read
+            if not added:
+                open_ep = repo.open_drift_episode(session, mapping_id=mapping.id)
             row.drift_episode_id = open_ep.id if open_ep is not None else None
         return len(added)
 
@@ -121,14 +124,14 @@ class Loops:
         self.fits.warm(mapping_id=mapping_id)
 
         def work(session: Session, now: datetime) -> sc.LoopPublic:
-            mapping = repo.get_mapping(session, mapping_id=mapping_id)
+            mapping, sensors = repo.mapping_with_offsets(session, mapping_id=mapping_id)
             require_case(mapping, loop=True)
             combined, s_raw = combine(mapping, raw_readings)
             readings = combined.values
             self.seen.saw(mapping, readings, "corrective_loop")
             _, s_ref = require_reference(mapping)
             # the offsets are pinned for the whole loop: its Secant steps see one signal
-            applied = applied_offsets(session, mapping)
+            applied = applied_offsets(session, mapping, sensors)
             s0 = finite(s_raw - applied.offset_s - s_ref, "readings")
             step = method.start_loop(s0, self.fits.inverse(session, mapping),
                                      loop_config(mapping))
@@ -158,8 +161,7 @@ class Loops:
         self.fits.warm(loop_id=loop_id)
 
         def work(session: Session, now: datetime) -> sc.LoopPublic:
-            row = repo.get_loop(session, loop_id=loop_id, for_update=True)
-            mapping = repo.get_mapping(session, mapping_id=row.mapping_id, include_deleted=True)
+            row, mapping, ref = repo.loop_with_mapping(session, loop_id=loop_id, for_update=True)
             if row.status != method.LoopStatus.RUNNING:
                 raise Conflict(f"corrective loop {row.id} has ended ({row.status}: {row.reason}); "
                                "start a new loop")
@@ -173,7 +175,6 @@ class Loops:
                     f"these readings follow move {after_move}, but corrective loop {row.id} has "
                     f"given only {row.moves + 1} moves: send the readings after move "
                     f"{row.moves + 1}", field="after_move")
-            ref = repo.get_reference(session, reference_id=row.reference_id) if row.reference_id else None
             s_ref = ref.s_ref if ref else 0.0
             combined, s_raw = combine(mapping, raw_readings)
             readings = combined.values

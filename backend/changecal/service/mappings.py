@@ -49,10 +49,15 @@ class Mappings:
         tuples = repo.count_active_tuples(session, mapping_ids=ids)
         pending = repo.count_pending_steps(session, mapping_ids=ids)
         drifts = repo.open_drift_episodes(session, mapping_ids=ids)
+        # their references in one SELECT for a list (one mapping: from the session if there)
+        refs = ({ref.id: ref for ref in repo.references_by_id(
+                    session, reference_ids=[r.reference_id for r in rows if r.reference_id])}
+                if len(rows) > 1 else {})
         out = []
         for r in rows:
             ep = drifts.get(r.id)
-            ref = repo.get_reference(session, reference_id=r.reference_id) if r.reference_id else None
+            ref = (refs.get(r.reference_id) or repo.get_reference(
+                session, reference_id=r.reference_id)) if r.reference_id else None
             sigma, sigma_source = noise_sigma(r)
             out.append(sc.MappingPublic(
                 **{f: getattr(r, f) for f in CONFIG_FIELDS},

@@ -87,15 +87,18 @@ def proposes(episode: m.DriftEpisode | None, sensor: m.Sensor) -> bool:
             and prop.get("cell") == sensor.cell and prop.get("channel") == sensor.channel)
 
 
-def applied_offsets(session: Session, mapping: m.Mapping) -> Applied:
+def applied_offsets(session: Session, mapping: m.Mapping,
+                    sensors: dict[str, float] | None = None) -> Applied:
     """The offsets to subtract from ``mapping``'s readings now, relative to its current
     reference (none yet: nothing is subtracted). On every estimate: the reference is
-    read only when a channel of the signal is tracked."""
+    read only when a channel of the signal is tracked. ``sensors``: the cell's applied
+    offsets when the caller read them with the mapping (``repo.mapping_with_offsets``)."""
     if mapping.reference_id is None:
         return NONE
     coeff = terms(mapping)
-    current = {ch: v for ch, v in repo.sensor_offsets(session, cell=mapping.cell).items()
-               if ch in coeff}
+    if sensors is None:
+        sensors = repo.sensor_offsets(session, cell=mapping.cell)
+    current = {ch: v for ch, v in sensors.items() if ch in coeff}
     if not current:
         return Applied(mapping.reference_id, {}, 0.0)
     ref = repo.get_reference(session, reference_id=mapping.reference_id)
