@@ -153,13 +153,15 @@ def _fit_smooth(
     # (the fit is a guess there), so the error grows with the distance to the tuples
     knot_error = spline.knot_error + distance_error(spline.x_knots, np.append(t.x[keep], 0.0))
     try:
-        fn = FittedFunction(
-            kind="smooth", x_knots=spline.x_knots, s_knots=spline.s_knots,
-            increasing=interpolated.increasing, left_slope=spline.slope_left,
-            right_slope=spline.slope_right, loo_error=knot_error,
-            n_tuples=interpolated.n_tuples, initial=False, smoothing=spline.lam,
-            cv_error=spline.cv_error,
-        )
+        # (a span at the floating-point floor overflows here; the check below falls back)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            fn = FittedFunction(
+                kind="smooth", x_knots=spline.x_knots, s_knots=spline.s_knots,
+                increasing=interpolated.increasing, left_slope=spline.slope_left,
+                right_slope=spline.slope_right, loo_error=knot_error,
+                n_tuples=interpolated.n_tuples, initial=False, smoothing=spline.lam,
+                cv_error=spline.cv_error,
+            )
     except ValueError:
         return None
     # a signal span near the floating-point floor (1e-118 over a unit of x) leaves an inverse
