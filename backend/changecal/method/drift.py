@@ -110,12 +110,6 @@ class Residual:
     #: a confirmed estimate's tolerance in units of σ (0: an exact zero residual)
     within: float = 0.0
 
-    @property
-    def tilt(self) -> float:
-        """``z · sign(x)``: positive when the part lies further from the reference than the
-        estimate put it."""
-        return self.z * self.side
-
 
 def residual(fn: Any, x: float, s: float, *, noise_band: float, lo: float, hi: float,
              informative: bool = True, tolerance: float = 0.0) -> Residual:

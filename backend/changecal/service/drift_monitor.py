@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
+import numpy as np
 from sqlalchemy.orm import Session
 
 from changecal import method
@@ -329,7 +330,8 @@ class DriftMonitor:
                      noise_sigma=fit_noise_sigma(mapping))
             old = repo.active_tuples_before(session, mapping_id=mapping.id,
                                             before_id=episode.old_before)
-            errors = [float(fn.expected_error(row.s, mapping.noise_band)) for row in old]
+            errors = fn.expected_error(np.array([row.s for row in old], dtype=float),
+                                       mapping.noise_band)
             if not md.can_judge(errors, tolerance=mapping.tolerance):
                 episode.quiet = 0
                 return
