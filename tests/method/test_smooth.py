@@ -266,3 +266,29 @@ def test_distance_error_is_zero_at_a_tuple_and_grows_faster_beyond_the_hull():
     assert e[0] == 0.0 and e[2] == 0.0 and e[3] == 0.0
     assert e[1] == pytest.approx(0.1 * 25.0)
     assert e[4] == pytest.approx(0.5 * 50.0) and e[5] == pytest.approx(0.5 * 50.0)
+
+
+@PROPS
+@given(SLOPES, CURVATURES, st.integers(8, 120), st.floats(0.2, 10.0), st.integers(0, 10_000))
+def test_the_start_from_the_interpolating_fit_reaches_the_same_spline(a, c_frac, n, sigma,
+                                                                      seed):
+    """The guess is only where the solver starts: with it and without it the chosen smoothing
+    is the same and the curves agree to far below a tenth of the noise's reach in x."""
+    f = sensor(a, c_frac / 240.0)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-240.0, 240.0, n)
+    s = f(x) + rng.normal(0.0, sigma, n)
+    u = np.where(rng.random(n) < 0.7, 5.0, 0.0)
+    w = np.ones(n)
+    pchip = fit(x, s, kind="pchip", initial_slope=a)
+    kw = dict(increasing=a > 0, noise_sigma=sigma, domain=(-240.0, 240.0))
+    plain = fit_smooth_spline(x, s, w, u, **kw)
+    started = fit_smooth_spline(x, s, w, u, guess=(pchip.x_knots, pchip.s_knots), **kw)
+    assert (plain is None) == (started is None)
+    if plain is None:
+        return
+    assert started.lam == plain.lam
+    np.testing.assert_array_equal(started.x_knots, plain.x_knots)
+    reach = sigma / abs(a)          # the noise's reach in x near the reference
+    gap = np.max(np.abs(started.s_knots - plain.s_knots)) / abs(a)
+    assert gap <= 0.01 * reach + 1e-9 * np.max(np.abs(plain.s_knots))

@@ -165,7 +165,8 @@ def _fit_smooth(
     sigma = noise_sigma if noise_sigma is not None else _default_noise_sigma(t)
     spline = fit_smooth_spline(t.x[keep], t.s[keep], t.w[keep], t.u[keep],
                                increasing=interpolated.increasing, noise_sigma=sigma,
-                               domain=domain)
+                               domain=domain,
+                               guess=(interpolated.x_knots, interpolated.s_knots))
     if spline is None:
         return None
     # its nodes span the whole domain: far from every tuple the local misses say nothing

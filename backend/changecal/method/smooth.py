@@ -291,13 +291,17 @@ def pooled(
 def fit_smooth_spline(
     x: np.ndarray, s: np.ndarray, w: np.ndarray, u: np.ndarray, *, increasing: bool,
     noise_sigma: float, domain: tuple[float, float] | None = None,
+    guess: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SmoothSpline | None:
     """Fit ``s = f(x)`` to tuples x, s, weights w, uncertainties u (n,), see the module text.
 
     ``u_i = 0``: x_i is exact; ``u_i > 0``: the part was within ``[x_i - u_i, x_i + u_i]``.
     ``increasing``: the direction of the change function. ``noise_sigma`` (> 0): the standard
     deviation of one tuple's signal. ``domain``: the range the function is used over (the
-    nodes span it and the tuples).
+    nodes span it and the tuples). ``guess``: knots (x (k,), s (k,)) of a monotone curve
+    near the answer (the interpolating fit of the same tuples), a start for the solver where it
+    is closer than a straight line; the optimum does not depend on it (the problem is convex),
+    only how many Newton steps reach it.
 
     Returns None when there is nothing to fit: fewer than 2 tuples with weight, or no spread.
     """
@@ -312,8 +316,10 @@ def fit_smooth_spline(
         return None
     sign = 1.0 if increasing else -1.0
     with np.errstate(all="ignore"):
+        unit_guess = None if guess is None else (np.asarray(guess[0], float) / x_unit,
+                                                 sign * np.asarray(guess[1], float) / s_unit)
         unit = _fit_unit(x / x_unit, sign * s / s_unit, w / w.max(), u / x_unit,
-                         lo / x_unit, hi / x_unit, noise_sigma / s_unit)
+                         lo / x_unit, hi / x_unit, noise_sigma / s_unit, unit_guess)
     out = SmoothSpline(
         x_knots=unit.x_knots * x_unit, s_knots=sign * unit.s_knots * s_unit,
         slope_left=sign * unit.slope_left * s_unit / x_unit,
@@ -334,7 +340,8 @@ def span_of(x: np.ndarray, u: np.ndarray, domain: tuple[float, float] | None
 
 
 def _fit_unit(x: np.ndarray, s: np.ndarray, w: np.ndarray, u: np.ndarray, lo: float, hi: float,
-              sigma: float) -> SmoothSpline:
+              sigma: float, guess: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> SmoothSpline:
     """:func:`fit_smooth_spline` on tuples scaled to the unit span, increasing."""
     exact = u <= 0.0
     xe, (se,), we = pooled(x[exact], (s[exact],), w[exact], MAX_POINTS)
@@ -357,8 +364,17 @@ def _fit_unit(x: np.ndarray, s: np.ndarray, w: np.ndarray, u: np.ndarray, lo: fl
     # every λ from the same start, together (the problem is convex: one optimum each)
     rels = np.array(LAMBDA_GRID, dtype=float)
     b = len(rels)
-    deltas = _solve(m, rels * lam_scale, d, sigma, lower, np.repeat(delta[None], b, axis=0),
-                    np.repeat(d.we[None], b, axis=0), np.repeat(d.wc[None], b, axis=0))
+    we, wc = np.repeat(d.we[None], b, axis=0), np.repeat(d.wc[None], b, axis=0)
+    starts = np.repeat(delta[None], b, axis=0)
+    if guess is not None and len(guess[0]) >= 2:
+        # each λ from the straight line or the guess on the nodes, whichever is lower there
+        near = np.maximum(np.diff(np.interp(t, guess[0], guess[1])), lower)
+        both = np.concatenate([starts, np.repeat(near[None], b, axis=0)])
+        lam2 = np.tile(rels * lam_scale, 2)
+        value = _terms(both, m, d, sigma, np.tile(we, (2, 1)), np.tile(wc, (2, 1)),
+                       full=False)[0] + 0.5 * lam2 * np.sum(both * (both @ m.p), axis=1)
+        starts = np.where((value[b:] < value[:b])[:, None], both[b:], starts)
+    deltas = _solve(m, rels * lam_scale, d, sigma, lower, starts, we, wc)
     fits = {float(rel): fit for rel, fit in zip(rels, deltas, strict=True)}
     scores, misses = _cv_scores(fits, t, m, d, sigma, lower, lam_scale)
     rel = choose_lambda(scores, {r: ww_all * misses[r] ** 2 for r in scores}, LAMBDA_RULE)
