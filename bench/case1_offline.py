@@ -39,7 +39,7 @@ import numpy as np
 
 _ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(_ROOT / "backend"), str(_ROOT)]
-from changecal.method import drift, estimate, fit, smooth  # noqa: E402
+from changecal.method import drift, estimate, fit, offset_at_reference, smooth  # noqa: E402
 from changecal.method.readings import combine, combined_sigma_factor  # noqa: E402
 from sim.gp2d12 import SensorConfig, distance_from_counts, noisy_counts  # noqa: E402
 from sim.zoo import zoo_names, zoo_sensor  # noqa: E402
@@ -80,9 +80,10 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
 
     ``method="measured"``: ours, and after a right guess the controller reads the rod at the
     reference (``offset_readings`` readings, ``m`` if 0; the rod sits at ``x - x_est`` in the
-    cup) and reports the offset the function before the update gives for them, when its σ
-    (σ of the combined readings over the slope at the reference) is below the window's
-    (tolerance/√3); the tuple is then ``(x_est + offset, s)``, exact."""
+    cup) and the offset the function before the update gives for them is learned as the
+    service learns ``offset_readings`` (:func:`changecal.method.offset_at_reference`): where its
+    σ (σ of the combined readings over the slope at the reference) is below the window's
+    (tolerance/√3), the tuple is ``(x_est + offset, s)`` within ± √3 σ."""
     rng = np.random.default_rng(seed)
     xs_true = rng.uniform(lo, hi, n)
     s_ref = _read(c, 0.0, 16, rng)
@@ -103,17 +104,15 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
         ok[i] = abs(x - x_est) <= tol
         if method == "oracle":
             continue
-        if ok[i] and method == "measured" and len(X) >= 2:
+        if ok[i] and method == "measured":
+            # the service's rule (method.offset_at_reference): the offset through the function
+            # before the update, learned within its own spread where that is below the window's
             k = offset_readings or m
             sig = sigma_counts(c) * combined_sigma_factor(k)
-            slope = abs(float(fn.slope_at(0.0)))
-            if slope > 0 and sig / slope < tol / math.sqrt(3.0):
-                off = float(fn.inverse(_read(c, x - x_est, k, rng) - s_ref, lo, hi))
-                X.append(x_est + max(-tol, min(tol, off)))
-                U.append(0.0)
-            else:
-                X.append(x_est)
-                U.append(tol)
+            got = offset_at_reference(fn, float(_read(c, x - x_est, k, rng) - s_ref), sig,
+                                      tolerance=tol, x_est=x_est, lo=lo, hi=hi)
+            X.append(x_est + (got.offset or 0.0))
+            U.append(got.uncertainty)
         elif ok[i]:
             X.append(x_est)
             U.append(tol if method != "paper" and method != "points" else 0.0)

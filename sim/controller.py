@@ -204,7 +204,8 @@ class _OracleAttempt:
     def done(self) -> bool:
         return self.state in ("learned", "cancelled")
 
-    def right(self) -> _OracleAttempt:
+    def right(self, measured_offset: float | None = None, *,
+              offset_readings: dict[str, Any] | None = None) -> _OracleAttempt:
         self.state = "learned"
         return self
 
@@ -358,6 +359,7 @@ class Controller:
         self.distance_noise_band: float = config.distance_noise_band or 5.0
         self._ready = False
         self._attempt: Any = None
+        self._confirm_at_reference: Any = None   # a right guess confirmed once at p_ref
 
     # -------------------------------------------------------------- sensing
 
@@ -440,6 +442,7 @@ class Controller:
     def _cancel_open(self, reason: str) -> None:
         """Cancel an attempt left open by a failure, so nobody waits for it (best effort)."""
         att, self._attempt = self._attempt, None
+        self._confirm_at_reference = None
         if att is None or getattr(att, "done", True):
             return
         try:
@@ -465,7 +468,10 @@ class Controller:
         cell.set_phase("checking", "vacuum switch: did the grasp hold?")
         if probe.held:
             rec.grasp_without_search = True
-            att.right()
+            if cfg.measure_offset:   # confirmed at the reference, with sensor 1's readings
+                self._confirm_at_reference = att
+            else:
+                att.right()
             return
         lo, hi = cell.config.x_range
         if cfg.guidance == "manual":
@@ -527,7 +533,8 @@ class Controller:
                     cell.rotate_by(-move)
                     moves += 1
                     cell.set_phase("aligning", f"corrective move {moves}: {move:+.2f}°")
-                    loop.observe(self.read("sensor1", "sensor2"))
+                    readings = self.read("sensor1", "sensor2")
+                    loop.observe(readings)
                 result = loop.result
             if result.aligned:
                 break
@@ -538,6 +545,14 @@ class Controller:
                 cell.rotate_by(result.correction)
         rec.rotation_moves = moves
         rec.aligned = bool(result and result.aligned)
+        if self._confirm_at_reference is not None:
+            # the rod held at p_ref and turned square: sensor 1's last readings see it at the
+            # estimate's error from the reference distance (unaligned, the turn shows too)
+            att, self._confirm_at_reference = self._confirm_at_reference, None
+            if rec.aligned:
+                att.right(offset_readings={"sensor1": readings["sensor1"]})
+            else:
+                att.right()
         rec.loop_reason = result.reason if result else None
         rec.aligned_in_one_motion = rec.aligned and moves <= 1
         rec.residual_yaw = cell.displacement()[1]

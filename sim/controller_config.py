@@ -74,6 +74,10 @@ class ControllerConfig:
       not at all (the paper). After a right guess the cup's offset *is* the estimate's error,
       which the tracked offset itself shaped: such a reading confirms the offset applied, it
       does not measure it.
+    - ``measure_offset``: after a right guess, confirm it only once the rod is held at
+      ``p_ref``, with sensor 1's readings there (``offset_readings``): the rod sits in the cup
+      at the estimate's error, which the service reads through the function and learns within
+      its own spread where the readings are precise enough (the tolerance window otherwise).
     """
 
     estimator: str = "linear"
@@ -98,6 +102,7 @@ class ControllerConfig:
     rotation_tolerance: float = 2.0
     track_offsets: Literal["never", "known_pose", "every_cycle"] = "never"
     operator: Literal["none", "applies_sensor_offsets"] = "none"
+    measure_offset: bool = False
 
 
 #: The paper's program and Table 2: linear interpolation, one reading, first probe reported,

@@ -71,6 +71,10 @@ CONFIGS: dict[str, Configuration] = {c.name: c for c in (
     Configuration("oracle-1", "oracle (1 reading)", PAPER_CONTROLLER, oracle=True),
     # ablations: one change at a time
     Configuration("ours-1reading", "ours, 1 reading", replace(DEFAULT_CONTROLLER, readings=1)),
+    Configuration("ours-measured", "ours, offset measured at p_ref",
+                  replace(DEFAULT_CONTROLLER, measure_offset=True)),
+    Configuration("ours-1reading-measured", "ours, 1 reading, offset measured at p_ref",
+                  replace(DEFAULT_CONTROLLER, readings=1, measure_offset=True)),
     Configuration("ours-5readings", "ours, 5 readings", replace(DEFAULT_CONTROLLER, readings=5)),
     Configuration("ours-band5", "ours, band 5.0", replace(DEFAULT_CONTROLLER, distance_noise_band=5.0)),
     Configuration("ours-first", "ours, first probe", replace(DEFAULT_CONTROLLER, search_report="first")),

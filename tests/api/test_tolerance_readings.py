@@ -115,6 +115,73 @@ def test_a_bad_measured_offset_is_a_422_and_nothing_is_learned(client, distance,
     assert client.get(f"{API}/attempts/{a['id']}").json()["state"] == "awaiting_check"
 
 
+def learned(client, mapping, xs=(-200.0, -120.0, -60.0, -20.0, 20.0, 60.0, 120.0, 200.0)):
+    post(client, f"/mappings/{mapping['id']}/tuples/import", {"tuples": [
+        {"x": x, "s": distance_signal(x) - S_REF} for x in xs]})
+
+
+def test_offset_readings_at_the_reference_measure_the_right_guess(client, distance):
+    """The part read at the reference after the grasp sits at x_true - x_est: the service
+    measures that offset with the function and learns the guess within the offset's own
+    spread (√3 σ over the slope at the reference), narrower than the tolerance."""
+    learned(client, distance)
+    a = start(client, distance, {"sensor1": distance_signal(40.0)})
+    offset = 3.0                       # the part was 3 mm beyond the estimate
+    a = post(client, f"/attempts/{a['id']}/check",
+             {"right": True, "offset_readings": {"sensor1": [distance_signal(offset)]}})
+    assert a["state"] == "learned"
+    assert a["measured_offset"] == pytest.approx(offset, abs=0.3)
+    t = [t for t in tuples_of(client, distance) if t["source"] == "confirmed_estimate"][0]
+    assert t["x"] == pytest.approx(a["x_est"] + a["measured_offset"])
+    # σ of one unmeasured reading is the band / 3; the slope at the reference 1.35 counts/mm
+    spread = 3 ** 0.5 * (TABLE2_DISTANCE["noise_band"] / 3.0) / 1.35
+    assert t["x_uncertainty"] == pytest.approx(spread, rel=0.1)
+    assert 0 < t["x_uncertainty"] < distance["tolerance"]
+    [ev] = client.get(f"{API}/mappings/{distance['id']}/events",
+                      params={"kind": "attempt.checked"}).json()
+    assert ev["data"]["offset_note"] == "measured"
+
+
+def test_offset_readings_before_a_slope_is_learned_leave_the_window(client, distance):
+    a = start(client, distance, {"sensor1": distance_signal(40.0)})
+    a = post(client, f"/attempts/{a['id']}/check",
+             {"right": True, "offset_readings": {"sensor1": distance_signal(2.0)}})
+    assert a["state"] == "learned" and a["measured_offset"] is None
+    [t] = tuples_of(client, distance)
+    assert t["x"] == a["x_est"] and t["x_uncertainty"] == pytest.approx(distance["tolerance"])
+    [ev] = client.get(f"{API}/mappings/{distance['id']}/events",
+                      params={"kind": "attempt.checked"}).json()
+    assert "slope" in ev["data"]["offset_note"]
+
+
+def test_an_offset_read_beyond_the_range_keeps_the_tuple_inside_it(client, distance):
+    learned(client, distance)
+    a = start(client, distance, {"sensor1": S_REF - 5000.0})   # clamped at the range's end
+    assert a["clamped"] and a["x_est"] in (-240.0, 240.0)
+    outward = 6.0 if a["x_est"] > 0 else -6.0
+    a = post(client, f"/attempts/{a['id']}/check",
+             {"right": True, "offset_readings": {"sensor1": distance_signal(outward)}})
+    assert a["state"] == "learned" and a["measured_offset"] == 0.0
+    [t] = [t for t in tuples_of(client, distance) if t["source"] == "confirmed_estimate"]
+    assert -240.0 <= t["x"] <= 240.0
+
+
+@pytest.mark.parametrize("body", [
+    {"right": False, "offset_readings": {"sensor1": 400.0}},       # only a right guess
+    {"right": True, "offset_readings": {"sensor1": 400.0}, "measured_offset": 1.0},
+    {"right": True, "offset_readings": {"sensor9": 400.0}},        # not the signal's channel
+    {"right": True, "offset_readings": {"sensor1": "400"}},
+])
+def test_bad_offset_readings_are_a_422_naming_them_and_nothing_is_learned(client, distance,
+                                                                         body):
+    learned(client, distance)
+    a = start(client, distance, {"sensor1": distance_signal(40.0)})
+    r = client.post(f"{API}/attempts/{a['id']}/check", json=body)
+    assert any(f.startswith("offset_readings") for f in errors_of(r)), r.text
+    assert all(t["source"] != "confirmed_estimate" for t in tuples_of(client, distance))
+    assert client.get(f"{API}/attempts/{a['id']}").json()["state"] == "awaiting_check"
+
+
 def test_a_measured_offset_that_leaves_the_range_is_refused(client, distance):
     a = start(client, distance, {"sensor1": S_REF - 5000.0})   # clamped at the range's end
     assert a["clamped"] and a["x_est"] in (-240.0, 240.0)

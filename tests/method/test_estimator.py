@@ -10,7 +10,14 @@ from hypothesis import strategies as st
 from changecal.method.estimator import fit
 from changecal.method.function import ESTIMATOR_KINDS, FittedFunction
 from changecal.method.knots import prepare_knots
-from changecal.method.readout import NOISE_BAND_SHARE_WARN, band_coverage, change_detected, estimate, sample
+from changecal.method.readout import (
+    NOISE_BAND_SHARE_WARN,
+    band_coverage,
+    change_detected,
+    estimate,
+    offset_at_reference,
+    sample,
+)
 
 LO, HI = -150.0, 150.0
 #: The kinds that interpolate the isotonic knots ("rational" is a least-squares curve fit).
@@ -523,3 +530,35 @@ def test_the_expected_error_with_confirmed_tuples_holds_what_they_cannot_tell():
         assert exact.censoring_error is None
         np.testing.assert_array_equal(exact.expected_error(grid, 1.5),
                                       exact.expected_error(grid, 1.5, censoring=False))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.05, 20.0) | st.floats(-20.0, -0.05), st.floats(-15.0, 15.0),
+       st.floats(0.0, 5.0), st.floats(1.0, 12.0), st.floats(-240.0, 240.0))
+def test_an_offset_at_the_reference_is_read_through_the_function(slope, offset, sigma, tol,
+                                                                 x_est):
+    """A linear sensor learned from exact tuples: the offset is the inverse of its signal,
+    clamped to ± the tolerance, with the spread √3 σ / |slope|; where that spread is no
+    narrower than the tolerance window's (tol / √3) nothing is measured."""
+    xs = np.array([-200.0, -100.0, 100.0, 200.0])
+    fn = fit(xs, slope * xs, kind="pchip", initial_slope=slope)
+    got = offset_at_reference(fn, slope * offset, sigma, tolerance=tol, x_est=x_est,
+                              lo=-240.0, hi=240.0)
+    spread = sigma / abs(slope)
+    if spread < tol / np.sqrt(3.0):
+        # within ± the tolerance, and the part within the range
+        want = min(max(offset, -tol, -240.0 - x_est), tol, 240.0 - x_est)
+        assert got.offset == pytest.approx(want, abs=1e-9)
+        assert -240.0 <= x_est + got.offset <= 240.0
+        assert got.uncertainty == pytest.approx(np.sqrt(3.0) * spread)
+        assert got.uncertainty < tol
+    else:
+        assert got.offset is None and got.uncertainty == tol and "readings" in got.reason
+
+
+def test_no_offset_is_measured_before_the_function_has_a_slope():
+    for xs in ([], [50.0]):
+        fn = fit(np.array(xs), -1.5 * np.array(xs), kind="pchip", initial_slope=-1.0)
+        got = offset_at_reference(fn, -3.0, 0.5, tolerance=10.0, x_est=0.0, lo=-240.0,
+                                  hi=240.0)
+        assert got.offset is None and got.uncertainty == 10.0

@@ -72,6 +72,31 @@ def test_controller_learns(live_server, config) -> None:
         assert rstats.successes == sum(r.aligned_in_one_motion for r in recs if not r.errors)
 
 
+def test_a_controller_that_measures_the_offset_at_the_reference(live_server) -> None:
+    """With ``measure_offset`` a right guess is confirmed once the rod is held at p_ref, with
+    sensor 1's readings there: its tuple sits at x_est + the measured offset, within a window
+    narrower than the tolerance that holds the part's true position."""
+    from dataclasses import replace
+    names = MappingNames.tagged("measured")
+    cell = Cell(seed=6)
+    config = replace(DEFAULT_CONTROLLER, measure_offset=True)
+    with ChangeCal(live_server.url) as cc:
+        recs = Controller(cell, ServiceBrain(cc, names), config).run(40)
+        dist = cc.mapping(names.distance)
+        tol = dist.tolerance
+        confirmed = {t.attempt_id: t for t in cc.tuples(dist) if t.source == "confirmed_estimate"}
+        atts = {a.id: a for a in cc.attempts(dist, limit=100)}
+    measured = [(atts[i], t) for i, t in confirmed.items() if atts[i].measured_offset is not None]
+    assert len(confirmed) >= 20 and len(measured) >= 0.8 * len(confirmed)
+    for att, t in measured:
+        assert t.x == pytest.approx(att.x_est + att.measured_offset)
+        assert 0 < t.x_uncertainty < tol
+    # the part's true position lies inside the narrower window (nearly always: ±√3 σ)
+    x_true = {round(r.x_est, 6): r.x_true for r in recs if r.grasp_without_search}
+    inside = [abs(x_true[round(a.x_est, 6)] - t.x) <= t.x_uncertainty for a, t in measured]
+    assert np.mean(inside) >= 0.9
+
+
 def test_manual_guidance_waits_for_the_person(live_server) -> None:
     sc = get_scenario("manual")
     cell = Cell(sc.cell, seed=1)

@@ -44,10 +44,12 @@ from .readout import (
     NOISE_BAND_SHARE_WARN,
     BandCoverage,
     Estimate,
+    MeasuredOffset,
     band_coverage,
     change_detected,
     estimate,
     expected_error_in_range,
+    offset_at_reference,
     sample,
 )
 from .unwinding import DroppedTuple, Unwinding, residual_reach, unwind
@@ -64,6 +66,7 @@ __all__ = [
     "AttemptState",
     "BandCoverage",
     "Estimate",
+    "MeasuredOffset",
     "EstimatorKind",
     "ExpressionError",
     "FittedFunction",
@@ -98,6 +101,7 @@ __all__ = [
     "jacobian_nd",
     "moves_used",
     "observe",
+    "offset_at_reference",
     "outside_range",
     "parse_expression",
     "prepare_knots",

@@ -88,7 +88,8 @@ class Attempt:
 
     ``found_x`` is the true displacement found by search or guidance; ``right_first_time`` is
     set by the check; ``measured_offset`` is the remaining offset ``x_true - x_est`` a
-    controller measured after a right guess (``None``: not measured); ``reason`` explains a
+    controller measured after a right guess (``None``: not measured), ``offset_uncertainty``
+    the half-width of the window it is known in (0: exact); ``reason`` explains a
     rejection or cancellation; ``check_by_person`` says the check is answered by a person in
     the browser (not by a second sensor).
     """
@@ -102,6 +103,7 @@ class Attempt:
     reason: str | None = None
     check_by_person: bool = False
     measured_offset: float | None = None
+    offset_uncertainty: float = 0.0
 
     @property
     def learned_tuple(self) -> tuple[float, float, TupleSource] | None:
@@ -125,6 +127,16 @@ class Attempt:
         """True when the learned tuple is interval information: a right guess without a
         measured offset says only that the truth was within the tolerance of ``x_est``."""
         return bool(self.right_first_time) and self.measured_offset is None
+
+    def x_uncertainty(self, tolerance: float) -> float:
+        """The half-width of the window the learned tuple's x is known in: the tolerance for
+        a right guess, the measured offset's own uncertainty where one was measured, 0 (exact)
+        for a found position."""
+        if self.censored:
+            return float(tolerance)
+        if self.right_first_time:
+            return self.offset_uncertainty
+        return 0.0
 
     @property
     def pending_person(self) -> bool:
@@ -157,12 +169,14 @@ def start_attempt(x_est: float, s_act: float, *, check_by_person: bool = False) 
 
 
 def check(att: Attempt, *, right: bool, guidance: Guidance | None = None,
-          measured_offset: float | None = None, tolerance: float | None = None) -> Attempt:
+          measured_offset: float | None = None, tolerance: float | None = None,
+          offset_uncertainty: float = 0.0) -> Attempt:
     """The check's answer: right -> learned; wrong -> awaiting guidance (default: search).
 
     With a right answer the controller may report the remaining offset it measured
-    (``x_true - x_est``); with ``tolerance`` given it must lie within ``±tolerance`` (a larger
-    offset contradicts "right")."""
+    (``x_true - x_est``), known within ± ``offset_uncertainty`` (0: exactly); with
+    ``tolerance`` given it must lie within ``±tolerance`` (a larger offset contradicts
+    "right")."""
     _require(att, "check", AttemptState.AWAITING_CHECK)
     if right:
         if guidance is not None:
@@ -174,8 +188,12 @@ def check(att: Attempt, *, right: bool, guidance: Guidance | None = None,
                 raise ValueError(f"measured_offset {offset:g} is larger than the tolerance "
                                  f"±{tolerance:g}: then the estimate was not right (report it "
                                  "wrong and the position found)")
+        spread = _finite(offset_uncertainty, "offset_uncertainty")
+        if spread < 0:
+            raise ValueError(f"offset_uncertainty must be >= 0, got {spread:g}")
         return replace(att, state=AttemptState.LEARNED, right_first_time=True,
-                       measured_offset=offset)
+                       measured_offset=offset,
+                       offset_uncertainty=spread if offset is not None else 0.0)
     if measured_offset is not None:
         raise ValueError("measured_offset applies only to a right estimate")
     return replace(

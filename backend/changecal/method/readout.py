@@ -144,3 +144,50 @@ def _band_edge(fn: FittedFunction, inside: float, end: float, band: float) -> fl
         if abs(b - a) <= 1e-9 * max(1.0, abs(end - inside)):
             break
     return a
+
+
+@dataclass(frozen=True)
+class MeasuredOffset:
+    """What readings of a part at the reference pose say of a right guess's remaining offset.
+
+    ``offset``: ``x_true - x_est`` (task units, within ± the tolerance), or None where the
+    readings cannot tell it better than the tolerance already does (``reason`` says why);
+    ``uncertainty``: the half-width of the window it is learned as, ``√3 σ`` (the uniform
+    window with the offset's spread σ), or the tolerance when not measured."""
+
+    offset: float | None
+    uncertainty: float
+    reason: str
+
+
+#: A function needs this many tuples before its slope at the reference can measure an offset.
+OFFSET_MIN_TUPLES = 2
+
+
+def offset_at_reference(fn: FittedFunction, s: float, sigma: float, *, tolerance: float,
+                        x_est: float, lo: float, hi: float) -> MeasuredOffset:
+    """The remaining offset of a right guess from the relative signal ``s`` of the part read at
+    the reference pose after the grasp (it sits there at ``x_true - x_est`` from it), ``sigma``
+    the σ of that (combined) signal.
+
+    The offset is ``inverse(s)`` (no change detection: an offset inside the noise band is as
+    real as any, and the function is best known next to its pinned root), clamped to ±
+    ``tolerance`` and so that ``x_est + offset`` stays in the range [lo, hi] (the part is in
+    it: beyond is the noise); its σ is ``sigma / |slope at the reference|``. It is measured only where
+    that σ is below a window of ± the tolerance's (``tolerance / √3``) and the function has
+    learned a slope (``OFFSET_MIN_TUPLES``); otherwise the right guess stays the window."""
+    if not (math.isfinite(s) and math.isfinite(sigma) and sigma >= 0):
+        raise ValueError("the signal and its σ must be finite (σ >= 0)")
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"tolerance must be finite and > 0, got {tolerance!r}")
+    if fn.n_tuples < OFFSET_MIN_TUPLES:
+        return MeasuredOffset(None, tolerance, f"the function has {fn.n_tuples} tuple(s), "
+                              f"its slope at the reference is not learned yet")
+    slope = abs(float(fn.slope_at(0.0)))
+    spread = sigma / slope if slope > 0 else math.inf
+    if not spread < tolerance / math.sqrt(3.0):
+        return MeasuredOffset(None, tolerance, f"the readings' spread at the reference "
+                              f"(±{spread:.3g}) is no narrower than the tolerance window's "
+                              f"(±{tolerance / math.sqrt(3.0):.3g}); send more readings")
+    offset = min(max(float(fn.inverse(s)), -tolerance, lo - x_est), tolerance, hi - x_est)
+    return MeasuredOffset(offset, math.sqrt(3.0) * spread, "measured")

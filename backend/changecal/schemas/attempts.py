@@ -15,6 +15,7 @@ from changecal.schemas.common import (
     GuidanceMode,
     IgnoredChannels,
     Number,
+    Readings,
     Strict_,
 )
 
@@ -105,6 +106,12 @@ class AttemptCheck(Strict_):
         "gripper): x_true - x_est, task units, |offset| ≤ the tolerance. The tuple is then "
         "(x_est + measured_offset, s), exact, instead of the interval x_est ± tolerance.")
     ] | None = None
+    offset_readings: Readings | None = Field(default=None, description=
+        "Only with right = true, instead of measured_offset: readings per channel of the part "
+        "held at the reference pose after the grasp (it sits there at x_true - x_est). The "
+        "service measures the offset from them with the function before this tuple (no change "
+        "detection), and learns (x_est + offset, s) within ± √3 σ of that offset when σ is "
+        "below the tolerance window's (tolerance / √3); otherwise the interval, as without.")
 
 
 class AttemptPosition(Strict_):

@@ -51,7 +51,10 @@ applies it to every mapping of the cell that reads it (each answer says which: `
     cc.sensors("cell-3")                            # offsets, uncertainty, history
 
 A right guess where the controller can measure the remaining offset (a second sensor, the
-gripper): ``att.right(measured_offset=-2.5)`` learns ``x_est - 2.5`` exactly; a plain
+gripper): ``att.right(measured_offset=-2.5)`` learns ``x_est - 2.5`` exactly; where the
+sensor itself can see the part at the reference pose after the grasp,
+``att.right(offset_readings={"sensor1": readings})`` lets the service measure that offset
+(learned within its own spread, when that is narrower than the tolerance); a plain
 ``att.right()`` learns "within the tolerance of x_est".
 
 Mappings are named by name (``"Distance"``), id (``3``) or a :class:`Mapping` returned by the

@@ -117,14 +117,20 @@ class Attempt:
             self._info = info
 
     # the controller's answers
-    def right(self, measured_offset: float | None = None) -> Attempt:
+    def right(self, measured_offset: float | None = None, *,
+              offset_readings: Readings | None = None) -> Attempt:
         """The robot was right at ``p_est``: the part was within the tolerance of ``x_est``
         (learned as that interval). With ``measured_offset`` (``x_true - x_est`` in task
         units, at most the tolerance), when the controller can measure it, the exact point
-        ``(x_est + measured_offset, s_act)`` is learned instead."""
+        ``(x_est + measured_offset, s_act)`` is learned instead. With ``offset_readings``
+        (the sensor's readings of the part held at the reference pose after the grasp) the
+        service measures that offset itself, and learns it within its own spread where the
+        readings are precise enough (the attempt's ``measured_offset`` says what it found)."""
         body: dict[str, Any] = {"right": True}
         if measured_offset is not None:
             body["measured_offset"] = _num(measured_offset)
+        if offset_readings is not None:
+            body["offset_readings"] = _readings(offset_readings)
         return self._post("check", body)
 
     def wrong(self, guidance: Guidance = "search") -> Attempt:

@@ -19,12 +19,21 @@ from changecal import repository as repo
 from changecal import schemas as sc
 from changecal.config import Settings
 from changecal.errors import Conflict, Invalid
+from changecal.method.readings import NOISE_ERROR_SIGMAS
 from changecal.service.caches import Fits
-from changecal.service.common import finite, fmt, learn_noise, require_case
+from changecal.service.common import (
+    combine,
+    error_band,
+    finite,
+    fmt,
+    learn_noise,
+    require_case,
+    require_reference,
+)
 from changecal.service.drift_monitor import DriftMonitor
 from changecal.service.estimates import Estimates
 from changecal.service.learning import add_tuple
-from changecal.service.offsets import Applied
+from changecal.service.offsets import Applied, applied_offsets
 from changecal.service.uow import IdempotencyKey, UnitOfWork
 
 
@@ -134,9 +143,12 @@ class Attempts:
 
     def _transition(
         self, attempt_id: int, *, actor: str, idem: IdempotencyKey | None, kind: str,
-        action: Callable[[m.Mapping, m.Attempt, method.Attempt, float], method.Attempt],
-        answer: str, learns: bool = True, **event_data: Any,
+        action: Callable[[Session, m.Mapping, m.Attempt, method.Attempt, float],
+                         method.Attempt],
+        answer: str, learns: bool = True, extra: dict[str, Any] | None = None,
+        **event_data: Any,
     ) -> sc.AttemptPublic:
+        """``extra``: more of the event's data, as the action left it (read after it ran)."""
         def work(session: Session, now: datetime) -> sc.AttemptPublic:
             # the mapping's row locked too where the step may learn: the drift monitor's
             # state read with it is the one the lock holds (PostgreSQL; SQLite: one writer)
@@ -144,7 +156,7 @@ class Attempts:
                                                           for_update=True, lock_mapping=learns)
             before = pure_attempt(row)
             try:
-                after = action(mapping, row, before, ref.position if ref else 0.0)
+                after = action(session, mapping, row, before, ref.position if ref else 0.0)
             except method.TransitionError as exc:
                 raise Conflict(str(exc)) from None
             for st in row.steps:
@@ -162,7 +174,7 @@ class Attempts:
             self._open_steps(session, mapping=mapping, row=row, pure=after, at=now)
             self.uow.event(session, at=now, actor=actor, kind=kind, mapping_id=mapping.id,
                            subject="attempt", subject_id=row.id, state_from=before.state,
-                           state_to=after.state, **event_data)
+                           state_to=after.state, **event_data, **(extra or {}))
             learned = after.learned_tuple
             tuple_id: int | None = None   # an attempt not learned before has no tuple yet
             if learned is not None and before.learned_tuple is None:
@@ -179,7 +191,8 @@ class Attempts:
                 base = (mapping.revision, mapping.tuples_epoch)
                 # a right guess without a measured offset is interval information: the truth
                 # lay within the tolerance of x_est (no self-confirmation as an exact point)
-                uncertainty = mapping.tolerance if after.censored else 0.0
+                # (a measured offset: its own window; a found position: exact)
+                uncertainty = after.x_uncertainty(mapping.tolerance)
                 t = add_tuple(session, mapping=mapping, x=x, s=s, source=source, at=now,
                               actor=actor, attempt_id=row.id, measured_with=ref,
                               x_uncertainty=uncertainty)
@@ -189,7 +202,7 @@ class Attempts:
                                s=t.s, x_uncertainty=t.x_uncertainty, source=source,
                                attempt_id=row.id)
                 self.monitor.watch(session, mapping=mapping, fn_before=fn_before, tuple_row=t,
-                                   informative=not after.censored, at=now, actor=actor)
+                                   informative=uncertainty == 0.0, at=now, actor=actor)
                 # one UPDATE of the mapping's row: the revision and the monitor's state
                 repo.bump_revision(session, mapping=mapping, at=now)
                 self.fits.learned(session, mapping, base=base, tuples=[t])
@@ -206,28 +219,57 @@ class Attempts:
         guidance = method.Guidance(body.guidance) if body.guidance else None
         if body.right and guidance is not None:
             raise Invalid("guidance only applies when the estimate was wrong", field="guidance")
+        if body.offset_readings is not None and not body.right:
+            raise Invalid("offset_readings apply only to a right estimate",
+                          field="offset_readings")
+        if body.offset_readings is not None and body.measured_offset is not None:
+            raise Invalid("send measured_offset or offset_readings, not both",
+                          field="offset_readings")
+        extra: dict[str, Any] = ({} if body.measured_offset is None
+                                 else {"measured_offset": body.measured_offset})
 
-        def action(mapping: m.Mapping, _r: m.Attempt, a: method.Attempt,
+        def action(session: Session, mapping: m.Mapping, _r: m.Attempt, a: method.Attempt,
                    _p: float) -> method.Attempt:
+            offset, spread = body.measured_offset, 0.0
+            if body.offset_readings is not None:
+                measured = self._offset_at_reference(session, mapping, body.offset_readings,
+                                                     x_est=a.x_est)
+                offset, spread = measured.offset, measured.uncertainty
+                extra.update(offset_measured=measured.offset, offset_note=measured.reason,
+                             offset_uncertainty=measured.uncertainty)
             # the method core refuses an offset on a wrong answer or beyond the tolerance
             try:
                 return method.check(a, right=body.right, guidance=guidance,
-                                    measured_offset=body.measured_offset,
-                                    tolerance=mapping.tolerance)
+                                    measured_offset=offset, tolerance=mapping.tolerance,
+                                    offset_uncertainty=spread)
             except ValueError as exc:
                 raise Invalid(str(exc), field="measured_offset") from None
 
-        extra = {} if body.measured_offset is None else {"measured_offset": body.measured_offset}
         return self._transition(
             attempt_id, actor=actor, idem=idem, kind="attempt.checked", action=action,
             answer="right" if body.right else "wrong", right=body.right,
             learns=body.right,   # a wrong estimate waits for guidance: nothing learned yet
-            guidance=body.guidance, **extra,
+            guidance=body.guidance, extra=extra,
         )
+
+    def _offset_at_reference(self, session: Session, mapping: m.Mapping,
+                             readings: dict[str, Any], *, x_est: float
+                             ) -> method.MeasuredOffset:
+        """The remaining offset a right guess's part shows at the reference pose, from the
+        function as it stands before the guess is learned (:func:`method.offset_at_reference`)."""
+        combined, s_raw = combine(mapping, readings, field="offset_readings")
+        _p_ref, s_ref = require_reference(mapping)
+        applied = applied_offsets(session, mapping)
+        s = finite(s_raw - applied.offset_s - s_ref, "offset_readings")
+        sigma = error_band(mapping, max(1, combined.used), combined.sigma_one) / NOISE_ERROR_SIGMAS
+        return method.offset_at_reference(self.fits.fitted(session, mapping), s, sigma,
+                                          tolerance=mapping.tolerance, x_est=x_est,
+                                          lo=mapping.range_lo,
+                                          hi=mapping.range_hi)
 
     def report_position(self, attempt_id: int, body: sc.AttemptPosition, *, actor: str,
                         idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
-        def action(mapping: m.Mapping, row: m.Attempt, a: method.Attempt,
+        def action(_s: Session, mapping: m.Mapping, row: m.Attempt, a: method.Attempt,
                    p_ref: float) -> method.Attempt:
             found_x = finite(body.position - p_ref, "position")
             if not mapping.range_lo <= found_x <= mapping.range_hi:
@@ -247,20 +289,20 @@ class Attempts:
                         idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
         return self._transition(
             attempt_id, actor=actor, idem=idem, kind="attempt.confirmed",
-            action=lambda _m, _r, a, _p: method.confirm(a), answer="confirmed")
+            action=lambda _s, _m, _r, a, _p: method.confirm(a), answer="confirmed")
 
     def reject_attempt(self, attempt_id: int, reason: str, *, actor: str,
                        idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
         return self._transition(
             attempt_id, actor=actor, idem=idem, kind="attempt.rejected", learns=False,
-            action=lambda _m, _r, a, _p: method.reject(a, reason or "no reason given"),
+            action=lambda _s, _m, _r, a, _p: method.reject(a, reason or "no reason given"),
             answer="rejected", reason=reason)
 
     def cancel_attempt(self, attempt_id: int, reason: str, *, actor: str,
                        idem: IdempotencyKey | None = None) -> sc.AttemptPublic:
         return self._transition(
             attempt_id, actor=actor, idem=idem, kind="attempt.cancelled", learns=False,
-            action=lambda _m, _r, a, _p: method.cancel(a, reason or "cancelled by the controller"),
+            action=lambda _s, _m, _r, a, _p: method.cancel(a, reason or "cancelled by the controller"),
             answer="cancelled", reason=reason)
 
     def pending_steps(self, mapping_id: int | None, *, limit: int | None = None,

@@ -908,6 +908,13 @@ export interface components {
             /** Measured Offset */
             measured_offset?: number | null;
             /**
+             * Offset Readings
+             * @description Only with right = true, instead of measured_offset: readings per channel of the part held at the reference pose after the grasp (it sits there at x_true - x_est). The service measures the offset from them with the function before this tuple (no change detection), and learns (x_est + offset, s) within ± √3 σ of that offset when σ is below the tolerance window's (tolerance / √3); otherwise the interval, as without.
+             */
+            offset_readings?: {
+                [key: string]: number | number[];
+            } | null;
+            /**
              * Right
              * @description Was the robot at the part when it moved to p_est?
              */
