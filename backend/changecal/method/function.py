@@ -20,6 +20,8 @@ from typing import Literal
 
 import numpy as np
 
+from .pchip import pchip_coefficients
+
 EstimatorKind = Literal["auto", "smooth", "linear", "pchip", "rational"]
 #: What a mapping can ask for: "auto" picks one of the others by cross-validated error.
 ESTIMATOR_KINDS: tuple[EstimatorKind, ...] = ("auto", "smooth", "linear", "pchip", "rational")
@@ -68,6 +70,7 @@ class _Piecewise:
         self.above = above
         self._break_list = breaks.tolist()
         self._rows = coefficients.T.tolist()
+        self._chord_list = self.chords.tolist()
 
     def scalar(self, t: float) -> float:
         """y(t) for one float t."""
@@ -105,6 +108,23 @@ class _Piecewise:
             out = np.where(t > t1, y1 + self.above * (t - t1), out)
             return np.where(t == t1, y1, out)
 
+    def slope_scalar(self, t: float) -> float:
+        """dy/dt for one float t: :meth:`slope`'s numbers without numpy's dispatch."""
+        t0, t1 = self.first[0], self.last[0]
+        if t < t0:
+            return self.below
+        if t > t1:
+            return self.above
+        if not self._rows:
+            return self.above
+        i = min(max(bisect_right(self._break_list, t) - 1, 0), len(self._rows) - 1)
+        c3, c2, c1, _ = self._rows[i]
+        dt = t - self._break_list[i]
+        chord = self._chord_list[i]
+        derivative = (3.0 * c3 * dt + 2.0 * c2) * dt + c1
+        inside = max(abs(derivative), SLOPE_FLOOR_FRACTION * abs(chord))
+        return inside if chord > 0 else (-inside if chord < 0 else 0.0)
+
     def slope(self, t: np.ndarray) -> np.ndarray:
         """dy/dt for an array t, never below SLOPE_FLOOR_FRACTION of the interval's chord."""
         t0, t1 = self.first[0], self.last[0]
@@ -120,44 +140,6 @@ class _Piecewise:
             )
         out = np.where(t < t0, self.below, inside)
         return np.where(t > t1, self.above, out)
-
-
-def _pchip_end(h0: float, h1: float, m0: float, m1: float) -> float:
-    """PCHIP's one-sided three-point end derivative, shape-preserving (scipy's rule)."""
-    d = ((2.0 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
-    if np.sign(d) != np.sign(m0):
-        return 0.0
-    if np.sign(m0) != np.sign(m1) and abs(d) > 3.0 * abs(m0):
-        return 3.0 * m0
-    return d
-
-
-def pchip_coefficients(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """(4, m-1) coefficients of the monotone piecewise-cubic Hermite interpolant (PCHIP, Fritsch
-    and Carlson with Moler's end rule) through (t, y) (m >= 2,), t strictly increasing, in the
-    ``_Piecewise`` layout: the same numbers as ``scipy.interpolate.PchipInterpolator(t, y).c``
-    (the same operations in the same order), without its input checks and array-API dispatch,
-    which cost more than the arithmetic on a few dozen knots."""
-    h = t[1:] - t[:-1]
-    m = (y[1:] - y[:-1]) / h
-    d = np.zeros_like(y)
-    if len(t) == 2:
-        d[0] = d[1] = m[0]
-    else:
-        sm = np.sign(m)
-        condition = (sm[1:] != sm[:-1]) | (m[1:] == 0) | (m[:-1] == 0)
-        w1 = 2 * h[1:] + h[:-1]
-        w2 = h[1:] + 2 * h[:-1]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            whmean = (w1 / m[:-1] + w2 / m[1:]) / (w1 + w2)
-        inner = d[1:-1]
-        inner[~condition] = 1.0 / whmean[~condition]
-        d[0] = _pchip_end(float(h[0]), float(h[1]), float(m[0]), float(m[1]))
-        d[-1] = _pchip_end(float(h[-1]), float(h[-2]), float(m[-1]), float(m[-2]))
-    dx = np.diff(t)
-    slope = np.diff(y) / dx
-    c3 = (d[:-1] + d[1:] - 2 * slope) / dx
-    return np.stack((c3 / dx, (slope - d[:-1]) / dx - c3, d[:-1], y[:-1]))
 
 
 def _scalar(value: object) -> float | None:
@@ -214,6 +196,10 @@ class FittedFunction:
     _forward: _Piecewise = field(init=False, repr=False)
     _inverse: _Piecewise = field(init=False, repr=False)
     _gap_error: np.ndarray = field(init=False, repr=False)
+    _knot_list: list[float] = field(init=False, repr=False)
+    _loo_list: list[float] = field(init=False, repr=False)
+    _gap_list: list[float] = field(init=False, repr=False)
+    _cens_list: list[float] | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.kind not in FITTED_KINDS:
@@ -230,6 +216,12 @@ class FittedFunction:
         object.__setattr__(self, "_forward", self._build_forward(x, s))
         object.__setattr__(self, "_inverse", self._build_inverse(x, s))
         object.__setattr__(self, "_gap_error", _frozen(_gap_error(x, s)))
+        # plain lists for the scalar paths
+        object.__setattr__(self, "_knot_list", x.tolist())
+        object.__setattr__(self, "_loo_list", loo.tolist())
+        object.__setattr__(self, "_gap_list", self._gap_error.tolist())
+        object.__setattr__(self, "_cens_list", None if self.censoring_error is None
+                           else self.censoring_error.tolist())
 
     def _coefficients(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         """(4, m-1) piecewise-cubic coefficients through (t, y), t strictly increasing."""
@@ -292,10 +284,13 @@ class FittedFunction:
         outside it is the extrapolation slope.
         """
         t = _scalar(x)
+        if t is not None:
+            if t != t:
+                raise ValueError("x must not be NaN")
+            return self._forward.slope_scalar(t)
         values = np.asarray(x, dtype=float)
         _no_nan(values, "x")
-        result = self._forward.slope(values)
-        return float(result) if t is not None else result
+        return self._forward.slope(values)
 
     def expected_error(self, s: FloatOrArray, noise_band: float, *,
                        censoring: bool = True) -> FloatOrArray:
@@ -319,7 +314,10 @@ class FittedFunction:
         ``noise + |x|``: without tuples anything between 0 and twice the estimate is possible.
         """
         _check_noise_band(noise_band)
-        scalar = _scalar(s) is not None
+        one = _scalar(s)
+        if one is not None:
+            return self._expected_error_scalar(one, noise_band, censoring)
+        scalar = False
         s_arr = np.asarray(s, dtype=float)
         x = np.asarray(self.inverse(s_arr), dtype=float)
         # how far x moves while the signal moves within its noise band (not the local slope
@@ -340,6 +338,31 @@ class FittedFunction:
             interp = local + EXTRAPOLATION_ERROR_GROWTH * beyond
             result = np.hypot(noise, interp)
         return float(result) if scalar else result
+
+
+    def _expected_error_scalar(self, s: float, noise_band: float, censoring: bool) -> float:
+        """:meth:`expected_error` of one float, the same numbers with Python floats (an
+        estimate asks for one; numpy's dispatch costs more than the arithmetic)."""
+        if s != s:
+            raise ValueError("s must not be NaN")
+        inv = self._inverse.scalar
+        x = inv(s)
+        spread = abs(inv(s + noise_band) - inv(s - noise_band)) / 2.0
+        slope = abs(self._forward.slope_scalar(x))
+        with np.errstate(divide="ignore"):
+            noise = max(spread, float(np.float64(noise_band) / slope))
+        knots = self._knot_list
+        if len(knots) == 1:
+            return noise + abs(x)
+        i = min(max(bisect_right(knots, x) - 1, 0), len(knots) - 2)
+        beyond = max(knots[0] - x, 0.0) + max(x - knots[-1], 0.0)
+        loo, gap = self._loo_list, self._gap_list
+        local = max(max(loo[i], loo[i + 1]), gap[i])
+        if censoring and self.censoring_error is not None:
+            cens = self._cens_list
+            local = max(local, max(cens[i], cens[i + 1]))
+        interp = local + EXTRAPOLATION_ERROR_GROWTH * beyond
+        return float(np.hypot(noise, interp))
 
 
 def distance_error(knot_x: np.ndarray, data_x: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Annotated, Any
 
-from fastapi import Body, Query
+from fastapi import Body, Query, Response
 from fastapi.routing import APIRoute
 from pydantic import BaseModel
 
@@ -26,6 +26,13 @@ ERRORS: dict[int | str, dict] = {
     422: {"model": ErrorBody, "description": "Invalid input; `errors` names each field"},
     503: {"model": ErrorBody, "description": "Database unavailable; retry (see Retry-After)"},
 }
+
+
+def as_json(model: BaseModel) -> Response:
+    """``model`` serialised once, straight to JSON by pydantic: for the hot routes, which declare
+    the model as their ``response_model`` (the schema) and skip FastAPI's validation of what
+    the service built from validated data already."""
+    return Response(model.__pydantic_serializer__.to_json(model), media_type="application/json")
 
 
 def optional_body(model: type[BaseModel]) -> Any:

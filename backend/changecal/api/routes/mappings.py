@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, status
+from fastapi import APIRouter, Path, Query, Response, status
 from pydantic import AfterValidator
 
 from changecal import names
 from changecal.api.deps import Controller, IdemKey, Operator, ServiceDep, Viewer
-from changecal.api.routes import ERRORS, Limit, MappingUpdateBody, Offset, ReasonBody
+from changecal.api.routes import ERRORS, Limit, MappingUpdateBody, Offset, ReasonBody, as_json
 from changecal.schemas import (
     DriftEpisodePublic,
     EstimatePublic,
@@ -51,9 +51,9 @@ def list_mappings(
                              offset=offset)
 
 
-@router.get("/{mapping_id}", name="get_mapping")
-def get_mapping(svc: ServiceDep, _who: Viewer, mapping_id: int = MappingId) -> MappingPublic:
-    return svc.get_mapping(mapping_id)
+@router.get("/{mapping_id}", name="get_mapping", response_model=MappingPublic)
+def get_mapping(svc: ServiceDep, _who: Viewer, mapping_id: int = MappingId) -> Response:
+    return as_json(svc.get_mapping(mapping_id))
 
 
 @router.patch("/{mapping_id}", name="update_mapping")
@@ -121,11 +121,11 @@ def apply_drift(body: ReasonBody, svc: ServiceDep, who: Operator, idem: IdemKey,
     return svc.apply_drift(episode_id, body.reason, actor=who.actor, idem=idem)
 
 
-@router.post("/{mapping_id}/estimate", name="estimate")
+@router.post("/{mapping_id}/estimate", name="estimate", response_model=EstimatePublic)
 def estimate(body: ReadingsIn, svc: ServiceDep, _who: Controller,
-             mapping_id: int = MappingId) -> EstimatePublic:
+             mapping_id: int = MappingId) -> Response:
     """Readings in: was a change detected, x_est (clamped to the range), expected error."""
-    return svc.estimate(mapping_id, body.readings)
+    return as_json(svc.estimate(mapping_id, body.readings))
 
 
 @router.get("/{mapping_id}/readings/latest", name="get_latest_readings")
