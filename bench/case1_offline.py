@@ -123,8 +123,11 @@ def run(c: SensorConfig, *, method: str, kind: str, m: int, seed: int, n: int = 
             U.append(0.0)
         S.append(s)
         # the service's drift monitor on the same tuples (nothing drifts)
-        r = drift.residual(fn, X[-1], s, noise_band=band, lo=lo, hi=hi, informative=U[-1] == 0.0,
-                           tolerance=U[-1])
+        # (a right guess with an offset read at the reference is judged as its window, as
+        # the service judges it)
+        jx, ju = (x_est, tol) if ok[i] and method == "measured" and U[-1] > 0 else (X[-1], U[-1])
+        r = drift.residual(fn, jx, s, noise_band=band, lo=lo, hi=hi, informative=ju == 0.0,
+                           tolerance=ju)
         monitor, alarm = drift.monitor_step(monitor, r, i)
         if alarm is not None:
             alarms.append(i + 1)

@@ -201,8 +201,13 @@ class Attempts:
                                mapping_id=mapping.id, subject="tuple", subject_id=t.id, x=t.x,
                                s=t.s, x_uncertainty=t.x_uncertainty, source=source,
                                attempt_id=row.id)
+                # an offset read at the reference (a window of its own, narrower) is judged
+                # as the plain confirmation it also is: it would hide a slip's tilt
+                confirmed = bool(after.right_first_time) and after.offset_uncertainty > 0
                 self.monitor.watch(session, mapping=mapping, fn_before=fn_before, tuple_row=t,
-                                   informative=uncertainty == 0.0, at=now, actor=actor)
+                                   informative=uncertainty == 0.0 and not confirmed, at=now,
+                                   actor=actor,
+                                   judged_as=(row.x_est, mapping.tolerance) if confirmed else None)
                 # one UPDATE of the mapping's row: the revision and the monitor's state
                 repo.bump_revision(session, mapping=mapping, at=now)
                 self.fits.learned(session, mapping, base=base, tuples=[t])

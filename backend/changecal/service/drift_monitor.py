@@ -44,17 +44,22 @@ class DriftMonitor:
 
     def watch(self, session: Session, *, mapping: m.Mapping,
               fn_before: method.FittedFunction, tuple_row: m.CalibrationTuple,
-              informative: bool, at: datetime, actor: str) -> m.DriftEpisode | None:
+              informative: bool, at: datetime, actor: str,
+              judged_as: tuple[float, float] | None = None) -> m.DriftEpisode | None:
         """Feed the drift monitor one learned tuple's residual against the function it was
         learned with; on an alarm open (or escalate) a drift episode and act per the policy;
         after enough quiet tuples resolve the open episode; returns the open episode after it
         (None: none is open). Runs in the learning transaction, before its revision bump,
         on a mapping read with its row locked (PostgreSQL; SQLite has one writer): the
         monitor's state and the open episode are those the lock holds, and the bump writes
-        them with the revision in one UPDATE (``repo.bump_revision``)."""
-        r = md.residual(fn_before, tuple_row.x, tuple_row.s, noise_band=mapping.noise_band,
+        them with the revision in one UPDATE (``repo.bump_revision``). ``judged_as``: the
+        position and window the monitor judges instead of the tuple's (a right guess with a
+        measured offset is judged as the plain confirmation it also is: the monitor's
+        thresholds rest on those)."""
+        x, window = judged_as if judged_as is not None else (tuple_row.x, tuple_row.x_uncertainty)
+        r = md.residual(fn_before, x, tuple_row.s, noise_band=mapping.noise_band,
                         lo=mapping.range_lo, hi=mapping.range_hi, informative=informative,
-                        tolerance=tuple_row.x_uncertainty)
+                        tolerance=window)
         monitor, alarm = md.monitor_step(md.Monitor.from_dict(mapping.drift_monitor), r,
                                          tuple_row.id)
         mapping.drift_monitor = monitor.to_dict()
