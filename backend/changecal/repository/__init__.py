@@ -58,6 +58,20 @@ from changecal.repository.mappings import (
     next_number,
     references_by_id,
 )
+from changecal.repository.nd import (
+    active_nd_tuples,
+    any_mapping_name_taken,
+    bump_nd_revision,
+    count_active_nd_tuples,
+    get_nd_loop,
+    get_nd_mapping,
+    list_nd_loops,
+    list_nd_mappings,
+    list_nd_tuples,
+    nd_loop_tuple_counts,
+    next_nd_loop_number,
+    running_nd_loops,
+)
 from changecal.repository.sensors import (
     get_sensor,
     last_inlier_reading,
@@ -148,4 +162,16 @@ __all__ = [
     "references_by_id",
     "active_attempt_tuples_since",
     "last_inlier_reading",
+    "active_nd_tuples",
+    "any_mapping_name_taken",
+    "bump_nd_revision",
+    "count_active_nd_tuples",
+    "get_nd_loop",
+    "get_nd_mapping",
+    "list_nd_loops",
+    "list_nd_mappings",
+    "list_nd_tuples",
+    "nd_loop_tuple_counts",
+    "next_nd_loop_number",
+    "running_nd_loops",
 ]
