@@ -28,6 +28,7 @@ from changecal.api.routes import (
     loops,
     mappingfile,
     mappings,
+    nd,
     sensors,
     system,
     tuples,
@@ -167,12 +168,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(SecurityHeaders, pages=pages)
     # every API route: a query parameter it does not take is a 422 (api/query.py)
     checked = [Depends(known_query_only)]
-    for module in (mappings, mappingfile, attempts, loops, tuples, sensors, history, system):
+    for module in (mappings, mappingfile, attempts, loops, tuples, sensors, history, system, nd):
         app.include_router(module.router, prefix=API_PREFIX, dependencies=checked)
     app.include_router(mappings.drift_router, prefix=API_PREFIX, dependencies=checked)
     # each operation's schema lists the errors it can answer (routes.document_errors)
     _document_errors(app, [mappings.drift_router, *(m.router for m in (
-        mappings, mappingfile, attempts, loops, tuples, sensors, history, system))])
+        mappings, mappingfile, attempts, loops, tuples, sensors, history, system, nd))])
 
     if not settings.tokens_required:
         _tokens_optional_in_schema(app)

@@ -20,6 +20,8 @@ event-log entry, the notice to the live streams):
 ``mappings``        mappings and their references
 ``tuples``          tuples and the change function as of a time
 ``history``         the event log and statistics; ``tokens``: API tokens
+``nd_*``            mappings of several coordinates: ``nd_common`` (signal vectors, fits),
+                    ``nd_mappings``, ``nd_estimates`` (and slices), ``nd_loops`` (Broyden)
 ==================  =========================================================================
 
 ``CalibrationService`` builds the domain objects, each receiving the unit of work, the caches
@@ -42,6 +44,10 @@ from changecal.service.estimates import Estimates
 from changecal.service.history import History
 from changecal.service.loops import Loops
 from changecal.service.mappings import Mappings
+from changecal.service.nd_common import NdFits
+from changecal.service.nd_estimates import NdEstimates
+from changecal.service.nd_loops import NdLoops
+from changecal.service.nd_mappings import NdMappings
 from changecal.service.sensor_effects import SensorEffects
 from changecal.service.sensors import Sensors
 from changecal.service.tokens import Tokens, hash_token
@@ -75,6 +81,11 @@ class CalibrationService:
         self.tuples = Tuples(uow, fits)
         self.history = History(uow, fits)
         self.tokens = Tokens(uow)
+        # mappings of several coordinates (issue 15): their own fits, estimates, loops
+        self.nd_fits = nd_fits = NdFits(uow)
+        self.nd_mappings = NdMappings(uow)
+        self.nd_estimates = NdEstimates(uow, nd_fits)
+        self.nd_loops = NdLoops(uow, nd_fits)
 
         # ---------------------------------------------------------------- the operations
         # several writes as one (changecal.cellfile applies a file whole or not at all)
@@ -132,3 +143,19 @@ class CalibrationService:
         self.revoke_token = self.tokens.revoke_token
         self.authenticate = self.tokens.authenticate
         self.active_token_count = self.tokens.active_token_count
+        # mappings of several coordinates (issue 15)
+        self.create_nd_mapping = self.nd_mappings.create_nd_mapping
+        self.list_nd_mappings = self.nd_mappings.list_nd_mappings
+        self.get_nd_mapping = self.nd_mappings.get_nd_mapping
+        self.update_nd_mapping = self.nd_mappings.update_nd_mapping
+        self.delete_nd_mapping = self.nd_mappings.delete_nd_mapping
+        self.record_nd_reference = self.nd_mappings.record_nd_reference
+        self.add_nd_tuples = self.nd_mappings.add_nd_tuples
+        self.list_nd_tuples = self.nd_mappings.list_nd_tuples
+        self.estimate_nd = self.nd_estimates.estimate_nd
+        self.nd_function = self.nd_estimates.nd_function
+        self.start_nd_loop = self.nd_loops.start_nd_loop
+        self.observe_nd_loop = self.nd_loops.observe_nd_loop
+        self.abort_nd_loop = self.nd_loops.abort_nd_loop
+        self.get_nd_loop = self.nd_loops.get_nd_loop
+        self.list_nd_loops = self.nd_loops.list_nd_loops
