@@ -118,6 +118,9 @@ class NdMappings:
     def update_nd_mapping(self, mapping_id: int, body: sc.NdMappingUpdate, *, actor: str,
                           idem: IdempotencyKey | None = None) -> sc.NdMappingPublic:
         changes = body.model_dump(exclude_unset=True)
+        for key in ("coordinates", "signals"):   # whole lists, their items' defaults included
+            if key in changes:
+                changes[key] = [item.model_dump() for item in getattr(body, key)]
 
         def work(session: Session, now: datetime) -> sc.NdMappingPublic:
             row = repo.get_nd_mapping(session, mapping_id=mapping_id, for_update=True)
