@@ -26,6 +26,10 @@ Case 1, the robot's motion does not alter the signal (``pickupRod()`` of §5)::
     # (A position reported before the person confirmed waits for the confirmation:
     #  att.found(p); att.wait() -> "learned".)
 
+Mappings of several coordinates (issue 15; ``sdk.nd``): ``cc.get_nd_correction("Peg",
+readings)`` returns vectors, and ``cc.nd_corrective_loop("Peg", readings)`` yields move
+vectors, used as the loop below.
+
 Case 2, the robot's motion alters the signal (the corrective loop of §4.1)::
 
     with cc.corrective_loop("Rotation", read_sensors()) as loop:
@@ -98,6 +102,14 @@ from changecal.sdk.handles import Attempt, CorrectiveLoop
 from changecal.sdk.http import API_PREFIX as API_PREFIX
 from changecal.sdk.http import RETRY_STATUSES as RETRY_STATUSES
 from changecal.sdk.http import USER_AGENT as USER_AGENT
+from changecal.sdk.nd import (
+    NdAPI,
+    NdCorrectiveLoop,
+    NdEstimate,
+    NdLoopInfo,
+    NdLoopResult,
+    NdMapping,
+)
 from changecal.sdk.results import (
     AttemptInfo,
     CalibrationTuple,
@@ -128,6 +140,7 @@ __all__ = [
     "ChangeCal",
     "Attempt",
     "CorrectiveLoop",
+    "NdCorrectiveLoop",
     # results
     "Mapping",
     "Reference",
@@ -148,6 +161,10 @@ __all__ = [
     "Event",
     "Sensor",
     "SensorUpdate",
+    "NdMapping",
+    "NdEstimate",
+    "NdLoopInfo",
+    "NdLoopResult",
     # errors
     "ChangeCalError",
     "FieldError",
@@ -165,7 +182,7 @@ __all__ = [
 MAPPINGS_PAGE = 1000
 
 
-class ChangeCal(ExecutionsAPI, DataAPI):
+class ChangeCal(ExecutionsAPI, DataAPI, NdAPI):
     """Client of one ChangeCal service.
 
     ``base_url``: e.g. ``http://127.0.0.1:8000`` (``/api/v1`` is added). ``token``: an API
