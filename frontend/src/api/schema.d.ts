@@ -782,6 +782,227 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/nd-loops/{loop_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Nd Loop
+         * @description The loop with its steps: its path in the coordinates' space.
+         */
+        get: operations["get_nd_loop"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-loops/{loop_id}/abort": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Abort Nd Loop
+         * @description End a running loop; nothing is learned.
+         */
+        post: operations["abort_nd_loop"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-loops/{loop_id}/readings": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Observe Nd Loop
+         * @description The readings after move `after_move`; returns the next move vector, or the end.
+         */
+        post: operations["observe_nd_loop"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-mappings": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Nd Mappings
+         * @description n-D mappings by id, oldest first.
+         */
+        get: operations["list_nd_mappings"];
+        put?: never;
+        /**
+         * Create Nd Mapping
+         * @description Configure a mapping of n coordinates (each with unit, range and tolerance) from m >= n
+         *     signals (each a channel expression with its noise band), optionally with its reference.
+         */
+        post: operations["create_nd_mapping"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-mappings/{mapping_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** Get Nd Mapping */
+        get: operations["get_nd_mapping"];
+        put?: never;
+        post?: never;
+        /**
+         * Delete Nd Mapping
+         * @description Soft delete: the mapping, its tuples and loops stay readable; running loops end.
+         */
+        delete: operations["delete_nd_mapping"];
+        options?: never;
+        head?: never;
+        /**
+         * Update Nd Mapping
+         * @description Change some settings; `coordinates` and `signals` are replaced as a whole.
+         */
+        patch: operations["update_nd_mapping"];
+        trace?: never;
+    };
+    "/api/v1/nd-mappings/{mapping_id}/estimate": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Estimate Nd
+         * @description Readings in (one number or a list per channel); the estimate vector out, with the
+         *     expected error per coordinate and which fit was used. Nothing is stored.
+         */
+        post: operations["estimate_nd"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-mappings/{mapping_id}/function": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Nd Function
+         * @description The estimate sampled for plots: per coordinate a slice (each signal against that
+         *     coordinate, the others at the reference, with the expected error), for n = 2 a grid over
+         *     the plane for contours, the tuples and the fit in use.
+         */
+        get: operations["get_nd_function"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-mappings/{mapping_id}/loops": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** List Nd Loops */
+        get: operations["list_nd_loops"];
+        put?: never;
+        /**
+         * Start Nd Loop
+         * @description Start a Broyden corrective loop with the first readings; returns the first relative
+         *     move vector (or aligned). Signs as in 1-D: a move of +Δ takes Δ out of the displacement.
+         */
+        post: operations["start_nd_loop"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-mappings/{mapping_id}/reference": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Record Nd Reference
+         * @description Record the reference pose and the readings (or the signal vector) there; running loops
+         *     end.
+         */
+        post: operations["record_nd_reference"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/nd-mappings/{mapping_id}/tuples": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Nd Tuples
+         * @description The tuples (x, s), oldest first, with how each was learned (`source`, `loop_id`).
+         */
+        get: operations["list_nd_tuples"];
+        put?: never;
+        /**
+         * Add Nd Tuples
+         * @description Positions found by a search or a person's guidance (or seeds): x inside the range box,
+         *     with s or the raw readings there.
+         */
+        post: operations["add_nd_tuples"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/ping": {
         parameters: {
             query?: never;
@@ -2129,6 +2350,672 @@ export interface components {
             tolerance?: number;
             /** Unit */
             unit?: string;
+        };
+        /**
+         * NdCoordinate
+         * @description One coordinate that changes: its unit, the range of a correction ``[range_lo,
+         *     range_hi]`` (containing 0, the reference) and the task tolerance.
+         */
+        NdCoordinate: {
+            /**
+             * Name
+             * @description A short name: a letter or _, then letters, digits or _ (at most 40), e.g. `x`, `theta`, `Fx`.
+             */
+            name: string;
+            /** Range Hi */
+            range_hi: number;
+            /** Range Lo */
+            range_lo: number;
+            /**
+             * Tolerance
+             * @description How close is close enough in this coordinate (task units), at most the range span. Left out: derived, the coordinate's extent of one noise band through the initial Jacobian (`tolerance_source` says `derived`).
+             */
+            tolerance?: number | null;
+            /** Unit */
+            unit: string;
+        };
+        /** NdCoordinatePublic */
+        NdCoordinatePublic: {
+            /** Name */
+            name: string;
+            /** Range Hi */
+            range_hi: number;
+            /** Range Lo */
+            range_lo: number;
+            /** Tolerance */
+            tolerance: number;
+            /**
+             * Tolerance Source
+             * @enum {string}
+             */
+            tolerance_source: "set" | "derived";
+            /** Unit */
+            unit: string;
+        };
+        /** NdDroppedTuplePublic */
+        NdDroppedTuplePublic: {
+            /** Reason */
+            reason: string;
+            /** S */
+            s: number[];
+            /** X */
+            x: number[];
+        };
+        /** NdEstimatePublic */
+        NdEstimatePublic: {
+            /**
+             * Change Detected
+             * @description Some signal is outside its noise band.
+             */
+            change_detected: boolean;
+            /** Clamped */
+            clamped: boolean[];
+            /** Coordinates */
+            coordinates: string[];
+            /**
+             * Expected Error
+             * @description Per coordinate, task units.
+             */
+            expected_error: number[];
+            fit: components["schemas"]["NdFitPublic"];
+            /**
+             * Ignored Channels
+             * @description Channels in the request's readings that this mapping does not read: ignored (so one readings dict of the cell can go to every mapping). Set in the answer to the request that sent them.
+             */
+            ignored_channels?: string[];
+            /** Mapping Id */
+            mapping_id: number;
+            /**
+             * Message
+             * @description Set while the estimate is the initial guess.
+             */
+            message: string | null;
+            /**
+             * P Est
+             * @description The reference pose plus x_est.
+             */
+            p_est: number[];
+            /** Readings Used */
+            readings_used: number;
+            /** Revision */
+            revision: number;
+            /**
+             * S
+             * @description The signal vector relative to the reference.
+             */
+            s: number[];
+            /** S Raw */
+            s_raw: number[];
+            /** Units */
+            units: string[];
+            /** Within Tolerance */
+            within_tolerance: boolean[];
+            /** X Est */
+            x_est: number[];
+        };
+        /**
+         * NdFitPublic
+         * @description Which estimate is in use and how well it is known.
+         */
+        NdFitPublic: {
+            /**
+             * Cv Rms
+             * @description Out-of-fold RMS error per coordinate (task units); null for the initial guess.
+             */
+            cv_rms: number[] | null;
+            /** Enough Tuples */
+            enough_tuples: boolean;
+            /**
+             * Method
+             * @description rbf: a thin-plate RBF interpolator; lwlr: locally weighted linear fits; initial: the initial Jacobian's linear inverse.
+             * @enum {string}
+             */
+            method: "rbf" | "lwlr" | "initial";
+            /** Parameter */
+            parameter: number | null;
+            /** Reason */
+            reason: string;
+            /**
+             * Tuples Needed
+             * @description n + 2: fewer tuples than this, the initial guess.
+             */
+            tuples_needed: number;
+            /** Tuples Used */
+            tuples_used: number;
+        };
+        /** NdFunctionPublic */
+        NdFunctionPublic: {
+            /** Coordinates */
+            coordinates: components["schemas"]["NdCoordinatePublic"][];
+            fit: components["schemas"]["NdFitPublic"];
+            grid: components["schemas"]["NdGrid"] | null;
+            /** Mapping Id */
+            mapping_id: number;
+            /**
+             * Note
+             * @description How the slices are made.
+             */
+            note: string;
+            /** Revision */
+            revision: number;
+            /** Signals */
+            signals: components["schemas"]["NdSignalPublic"][];
+            /** Slices */
+            slices: components["schemas"]["NdSlice"][];
+            /** Tuples */
+            tuples: components["schemas"]["NdTuplePublic"][];
+        };
+        /**
+         * NdGrid
+         * @description For n = 2: the estimate over the plane of the two coordinates, for contours.
+         */
+        NdGrid: {
+            /**
+             * Expected Error
+             * @description Per coordinate, rows of columns.
+             */
+            expected_error: (number | null)[][][];
+            /**
+             * Signals
+             * @description Per signal, rows (y) of columns (x).
+             */
+            signals: (number | null)[][][];
+            /**
+             * X
+             * @description The first coordinate's grid (columns).
+             */
+            x: number[];
+            /**
+             * Y
+             * @description The second coordinate's grid (rows).
+             */
+            y: number[];
+        };
+        /**
+         * NdLoopPublic
+         * @description An n-D corrective loop (Broyden). ``move``: the relative move vector to make now, signed
+         *     as in 1-D (a move of +Δ takes Δ out of the displacement); ``steps`` are the loop's path.
+         */
+        NdLoopPublic: {
+            /** Actor */
+            actor: string;
+            /** Coordinates */
+            coordinates: string[];
+            /**
+             * Correction
+             * @description The cumulative correction once `move` is made; aligned, the part's displacement as measured.
+             */
+            correction: number[];
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /** Finished At */
+            finished_at: string | null;
+            /** Id */
+            id: number;
+            /**
+             * Ignored Channels
+             * @description Channels in the request's readings that this mapping does not read: ignored (so one readings dict of the cell can go to every mapping). Set in the answer to the request that sent them.
+             */
+            ignored_channels?: string[];
+            /**
+             * Initial Jacobian
+             * @description J_0 the loop started from.
+             */
+            initial_jacobian: number[][];
+            /**
+             * Jacobian
+             * @description Broyden's estimate of ∂s/∂x now.
+             */
+            jacobian: number[][];
+            /**
+             * Jacobian Source
+             * @description estimate: J_0 from the learned estimate at s_0; initial: the mapping's guess.
+             * @enum {string}
+             */
+            jacobian_source: "estimate" | "initial";
+            /** Mapping Id */
+            mapping_id: number;
+            /** Message */
+            message: string | null;
+            /** Move */
+            move: number[] | null;
+            /** Move Number */
+            move_number: number | null;
+            /** Moves */
+            moves: number;
+            /** Number */
+            number: number;
+            /** Reason */
+            reason: string | null;
+            /** Status */
+            status: string;
+            /** Steps */
+            steps: components["schemas"]["NdLoopStepPublic"][];
+            /** Tuples Dropped */
+            tuples_dropped: number;
+            /** Tuples Learned */
+            tuples_learned: number;
+            /**
+             * Unseen
+             * @description A loop that gave up `singular`: the direction the signals do not see.
+             */
+            unseen: number[] | null;
+            unwinding: components["schemas"]["NdLoopUnwinding"] | null;
+            /**
+             * Updated At
+             * Format: date-time
+             */
+            updated_at: string;
+        };
+        /** NdLoopReadingsIn */
+        NdLoopReadingsIn: {
+            /**
+             * After Move
+             * @description The number of the move these readings follow: the loop's `move_number` (a reading for a move the loop has moved past is a 409).
+             */
+            after_move: number;
+            /**
+             * Readings
+             * @description Raw readings by channel name: one number, or a list of 1 to 100 readings of the channel (combined robustly by the service), e.g. {"sensor1": [512, 509, 515], "sensor2": 498}.
+             * @example {
+             *       "sensor1": 512,
+             *       "sensor2": 498
+             *     }
+             * @example {
+             *       "sensor1": [
+             *         512,
+             *         509,
+             *         515
+             *       ]
+             *     }
+             */
+            readings: {
+                [key: string]: number | number[];
+            };
+        };
+        /** NdLoopStepPublic */
+        NdLoopStepPublic: {
+            /**
+             * Correction
+             * @description The cumulative correction c_k at which this reading was taken (zeros for the first).
+             */
+            correction: number[];
+            /** K */
+            k: number;
+            /** Method */
+            method: string | null;
+            /** Move */
+            move: number[] | null;
+            /** Readings */
+            readings: {
+                [key: string]: number;
+            };
+            /** Readings Used */
+            readings_used: number;
+            /**
+             * Signal
+             * @description The signal vector read, relative to the reference.
+             */
+            signal: number[];
+        };
+        /** NdLoopUnwinding */
+        NdLoopUnwinding: {
+            /** Correction */
+            correction: number[] | null;
+            /**
+             * Dropped
+             * @description Unwound tuples not stored (a coordinate outside its range), with why.
+             */
+            dropped: components["schemas"]["NdDroppedTuplePublic"][];
+            /** Message */
+            message: string;
+            /** Residual */
+            residual: number[] | null;
+            /** Root */
+            root: number[] | null;
+            /**
+             * Root Method
+             * @enum {string}
+             */
+            root_method: "residual_corrected" | "paper" | "none";
+            /** Root Reason */
+            root_reason: string;
+            /**
+             * Tuples
+             * @description The (x, s) pairs unwound and kept.
+             */
+            tuples: number[][][];
+        };
+        /**
+         * NdMappingCreate
+         * @description A new mapping of n coordinates from m >= n signals.
+         */
+        NdMappingCreate: {
+            /**
+             * Cell
+             * @description The cell whose physical sensors the signal's channels name (e.g. `cell-3`): a sensor's tracked offset applies to every mapping of its cell that reads it, and to no other. No "/".
+             * @default default
+             */
+            cell: string;
+            /** Coordinates */
+            coordinates: components["schemas"]["NdCoordinate"][];
+            /**
+             * Description
+             * @default
+             */
+            description: string;
+            /** Initial Jacobian */
+            initial_jacobian?: number[][] | null;
+            /**
+             * Max Loop Steps
+             * @description Most corrective moves one loop may make before it gives up.
+             * @default 20
+             */
+            max_loop_steps: number;
+            /**
+             * Motion Alters Signal
+             * @default true
+             */
+            motion_alters_signal: boolean;
+            /** Name */
+            name: string;
+            reference?: components["schemas"]["NdReferenceIn"] | null;
+            /**
+             * Signals
+             * @description m >= n signals, each a channel expression with its noise band.
+             */
+            signals: components["schemas"]["NdSignal"][];
+            /**
+             * Task Frame
+             * @default world
+             */
+            task_frame: string;
+        };
+        /** NdMappingPublic */
+        NdMappingPublic: {
+            /** Active Tuples */
+            active_tuples: number;
+            /**
+             * Case
+             * @enum {string}
+             */
+            case: "corrective_loop" | "estimate";
+            /** Cell */
+            cell: string;
+            /** Channels */
+            channels: string[];
+            /** Coordinates */
+            coordinates: components["schemas"]["NdCoordinatePublic"][];
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /** Deleted At */
+            deleted_at: string | null;
+            /** Description */
+            description: string;
+            /** Id */
+            id: number;
+            /** Initial Jacobian */
+            initial_jacobian: number[][];
+            /**
+             * Kind
+             * @default nd
+             * @constant
+             */
+            kind: "nd";
+            /**
+             * M
+             * @description The number of signals.
+             */
+            m: number;
+            /** Max Loop Steps */
+            max_loop_steps: number;
+            /** Motion Alters Signal */
+            motion_alters_signal: boolean;
+            /**
+             * N
+             * @description The number of coordinates.
+             */
+            n: number;
+            /** Name */
+            name: string;
+            reference: components["schemas"]["NdReferencePublic"] | null;
+            /** Revision */
+            revision: number;
+            /** Signals */
+            signals: components["schemas"]["NdSignalPublic"][];
+            /** Task Frame */
+            task_frame: string;
+            /**
+             * Updated At
+             * Format: date-time
+             */
+            updated_at: string;
+        };
+        /**
+         * NdMappingUpdate
+         * @description Fields to change; the rest stay as they are (``null`` is not a value: leave a field
+         *     out). ``coordinates`` and ``signals`` are replaced as a whole; changing how many there are
+         *     needs a mapping without tuples and, once it has a reference, a new ``reference`` in the
+         *     same request. A change of the signals or the reference ends the mapping's running loops.
+         */
+        NdMappingUpdate: {
+            /**
+             * Cell
+             * @description The cell whose physical sensors the signal's channels name (e.g. `cell-3`): a sensor's tracked offset applies to every mapping of its cell that reads it, and to no other. No "/".
+             */
+            cell?: string;
+            /** Coordinates */
+            coordinates?: components["schemas"]["NdCoordinate"][];
+            /** Description */
+            description?: string;
+            /**
+             * Initial Jacobian
+             * @description The initial guess of ∂s/∂x: one row per signal, one number per coordinate (signal units per task unit); it must see every coordinate (rank n). Left out: 1 on the diagonal (signal i moves by 1 per unit of coordinate i), 0 elsewhere.
+             */
+            initial_jacobian?: number[][];
+            /**
+             * Max Loop Steps
+             * @description Most corrective moves one loop may make before it gives up.
+             */
+            max_loop_steps?: number;
+            /** Motion Alters Signal */
+            motion_alters_signal?: boolean;
+            /** Name */
+            name?: string;
+            reference?: components["schemas"]["NdReferenceIn"];
+            /** Signals */
+            signals?: components["schemas"]["NdSignal"][];
+            /** Task Frame */
+            task_frame?: string;
+        };
+        /**
+         * NdReferenceIn
+         * @description The reference: the pose (one number per coordinate) and either the raw readings there
+         *     (``readings``; each signal's s_ref follows from its expression) or the signal vector
+         *     itself (``s_ref``, one number per signal).
+         */
+        NdReferenceIn: {
+            /**
+             * Note
+             * @default
+             */
+            note: string;
+            /**
+             * Pose
+             * @description p_ref, one number per coordinate (task units).
+             */
+            pose: number[];
+            /** Readings */
+            readings?: {
+                [key: string]: number | number[];
+            } | null;
+            /**
+             * S Ref
+             * @description The signal vector at the reference, one number per signal (instead of `readings`).
+             */
+            s_ref?: number[] | null;
+        };
+        /** NdReferencePublic */
+        NdReferencePublic: {
+            /** Actor */
+            actor: string;
+            /** Note */
+            note: string;
+            /** Pose */
+            pose: number[];
+            /**
+             * Readings
+             * @description The combined raw readings per channel (empty when s_ref was given directly).
+             */
+            readings: {
+                [key: string]: number;
+            };
+            /** Readings Used */
+            readings_used: number;
+            /**
+             * Recorded At
+             * Format: date-time
+             */
+            recorded_at: string;
+            /** S Ref */
+            s_ref: number[];
+        };
+        /**
+         * NdSignal
+         * @description One signal: a linear combination of sensor channels, its unit and its noise band.
+         */
+        NdSignal: {
+            /**
+             * Expression
+             * @description Linear combination of sensor channels, e.g. `sensor1 - sensor2`.
+             */
+            expression: string;
+            /**
+             * Name
+             * @description Left out: s1, s2, … by position.
+             */
+            name?: string | null;
+            /**
+             * Noise Band
+             * @description Smallest change of the signal from the reference that counts as a change, in the signal's unit (`signal_unit`; the paper's SNR): a half-width, |s| <= noise_band reads as no change and ends a corrective loop aligned. For the signal as the controller sends it (one reading, or several combined: about 3 sigma of that); an estimate's expected error uses the measured noise of the readings sent.
+             */
+            noise_band: number;
+            /**
+             * Unit
+             * @description The signal's unit: what the readings, the noise band and the reference signal are measured in, e.g. `N` for a force sensor, `V`, `counts` for an ADC (the default). 1 to 20 characters.
+             * @default counts
+             * @example N
+             */
+            unit: string;
+        };
+        /** NdSignalPublic */
+        NdSignalPublic: {
+            /** Channels */
+            channels: string[];
+            /** Expression */
+            expression: string;
+            /** Name */
+            name: string;
+            /** Noise Band */
+            noise_band: number;
+            /** Unit */
+            unit: string;
+        };
+        /**
+         * NdSlice
+         * @description The estimate along one coordinate, the others at the reference (0).
+         */
+        NdSlice: {
+            /** Coordinate */
+            coordinate: string;
+            /**
+             * Expected Error
+             * @description Per coordinate, at each x.
+             */
+            expected_error: (number | null)[][];
+            /**
+             * Signals
+             * @description Per signal, s at each x (null where the estimate has no inverse there).
+             */
+            signals: (number | null)[][];
+            /** X */
+            x: number[];
+        };
+        /**
+         * NdTupleIn
+         * @description A known point: the part was ``x`` (one number per coordinate, from the reference pose)
+         *     away when the signals read ``s`` (relative to the reference), or the raw ``readings``
+         *     there (s follows from the reference). A search or a person's guidance found it.
+         */
+        NdTupleIn: {
+            /**
+             * Note
+             * @default
+             */
+            note: string;
+            /** Readings */
+            readings?: {
+                [key: string]: number | number[];
+            } | null;
+            /** S */
+            s?: number[] | null;
+            /**
+             * Source
+             * @default search
+             * @enum {string}
+             */
+            source: "search" | "manual_guidance" | "seed";
+            /** X */
+            x: number[];
+        };
+        /** NdTuplePublic */
+        NdTuplePublic: {
+            /** Active */
+            active: boolean;
+            /** Actor */
+            actor: string;
+            /**
+             * Created At
+             * Format: date-time
+             */
+            created_at: string;
+            /** Id */
+            id: number;
+            /** Loop Id */
+            loop_id: number | null;
+            /** Mapping Id */
+            mapping_id: number;
+            /** Note */
+            note: string;
+            /** S */
+            s: number[];
+            /**
+             * Source
+             * @description How it was learned: corrective_loop (a loop's step, unwound), search, manual_guidance, seed.
+             */
+            source: string;
+            /** X */
+            x: number[];
+        };
+        /** NdTuplesAdded */
+        NdTuplesAdded: {
+            /** Mapping Id */
+            mapping_id: number;
+            /** Revision */
+            revision: number;
+            /** Tuples */
+            tuples: components["schemas"]["NdTuplePublic"][];
+        };
+        /** NdTuplesIn */
+        NdTuplesIn: {
+            /** Tuples */
+            tuples: components["schemas"]["NdTupleIn"][];
         };
         /** ReadingsIn */
         ReadingsIn: {
@@ -6491,6 +7378,1325 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["TupleImportResult"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    get_nd_loop: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description The n-D corrective loop's id. */
+                loop_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdLoopPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    abort_nd_loop: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D corrective loop's id. */
+                loop_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["ReasonIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdLoopPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    observe_nd_loop: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D corrective loop's id. */
+                loop_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["NdLoopReadingsIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdLoopPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    list_nd_mappings: {
+        parameters: {
+            query?: {
+                include_deleted?: boolean;
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Skip this many first. */
+                offset?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdMappingPublic"][];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    create_nd_mapping: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["NdMappingCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdMappingPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    get_nd_mapping: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdMappingPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    delete_nd_mapping: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdMappingPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    update_nd_mapping: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["NdMappingUpdate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdMappingPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    estimate_nd: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReadingsIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdEstimatePublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    get_nd_function: {
+        parameters: {
+            query?: {
+                /** @description Points per side of the plane's grid (n = 2). */
+                grid?: number;
+                /** @description Points per slice. */
+                points?: number;
+            };
+            header?: never;
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdFunctionPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    list_nd_loops: {
+        parameters: {
+            query?: {
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Skip this many first. */
+                offset?: number;
+                status?: ("running" | "aligned" | "gave_up" | "aborted") | null;
+            };
+            header?: never;
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdLoopPublic"][];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    start_nd_loop: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReadingsIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdLoopPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    record_nd_reference: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["NdReferenceIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdMappingPublic"];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The step does not fit the current state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The body is larger than the service accepts */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    list_nd_tuples: {
+        parameters: {
+            query?: {
+                include_inactive?: boolean;
+                /** @description At most this many (1 to 1000). */
+                limit?: number;
+                /** @description Skip this many first. */
+                offset?: number;
+                source?: ("corrective_loop" | "search" | "manual_guidance" | "seed") | null;
+            };
+            header?: never;
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdTuplePublic"][];
+                };
+            };
+            /** @description No or unknown API token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The token's role does not allow this, or a write from another site's page */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unknown id */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description The mapping was deleted (`deleted_at` says when); its history stays readable */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Invalid input; `errors` names each field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Database unavailable; retry (see Retry-After) */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    add_nd_tuples: {
+        parameters: {
+            query?: never;
+            header?: {
+                /** @description Retries with the same key get the first answer and change nothing. */
+                "Idempotency-Key"?: string | null;
+            };
+            path: {
+                /** @description The n-D mapping's id. */
+                mapping_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["NdTuplesIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["NdTuplesAdded"];
                 };
             };
             /** @description No or unknown API token */
