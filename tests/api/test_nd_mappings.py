@@ -314,3 +314,30 @@ def test_one_coordinate_from_three_signals(client: TestClient):
     assert loop["status"] == "aligned" and abs(x - c) < 0.5
     f = client.get(f"{API}/nd-mappings/{m['id']}/function").json()
     assert f["grid"] is None and len(f["slices"]) == 1 and len(f["slices"][0]["signals"]) == 3
+
+
+@pytest.mark.parametrize(("band", "span", "slope", "reading"), [
+    (1e-6, 1e-12, 1e-12, 1e12), (1e-6, 1e12, 1e12, 1e12), (1e12, 1e-12, 1e-12, 1e-6)])
+def test_extreme_numbers_are_answered_never_a_server_error(client: TestClient, band, span,
+                                                           slope, reading):
+    body = peg_mapping(coordinates=[dict(name=c, unit="mm", range_lo=-span, range_hi=span)
+                                    for c in "xy"],
+                       signals=[dict(expression=e, noise_band=band) for e in ("fx", "fy")],
+                       initial_jacobian=[[slope, 0.0], [0.0, slope]],
+                       reference=dict(pose=[0.0, 0.0], s_ref=[0.0, 0.0]))
+    r = client.post(API + "/nd-mappings", json=body)
+    assert r.status_code == 201, r.text
+    mid = r.json()["id"]
+    readings = {"readings": {"fx": reading, "fy": -reading}}
+    tuples = [{"x": [span * a, span * b], "s": [reading * b, a]}
+              for a, b in ((0.5, 0.1), (-0.3, 0.7), (0.2, -0.9), (0.9, 0.4), (-0.6, -0.2))]
+    for method_, path, js in (("POST", "/estimate", readings), ("POST", "/loops", readings),
+                              ("POST", "/tuples", {"tuples": tuples}),
+                              ("POST", "/estimate", readings), ("POST", "/loops", readings),
+                              ("GET", "/function?points=5&grid=3", None)):
+        r = client.request(method_, f"{API}/nd-mappings/{mid}{path}", json=js)
+        assert r.status_code < 500, (path, r.text)
+        assert r.status_code in (200, 201) or r.json()["errors"], r.text
+    r = client.post(API + "/nd-mappings", json=peg_mapping(name="Tiny", signals=[
+        dict(expression=e, noise_band=1e-7) for e in ("fx", "fy")]))
+    assert r.status_code == 422 and field_of(r) == {"signals.0.noise_band", "signals.1.noise_band"}

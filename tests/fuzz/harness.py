@@ -20,7 +20,10 @@ Excluded, with the reason:
   channel, its ``x_uncertainty`` needs such a mapping reading the channel alone, its
   ``pose_sigma`` may name only channels that were sent; a mappings file's ``file`` must be
   YAML of the file format, each of its mappings valid, ``mapping_id`` an existing mapping and
-  ``prune`` not with it); and
+  ``prune`` not with it; an n-D mapping's coordinates, signals, initial Jacobian and
+  reference: a range with ``range_lo < range_hi``, parsing expressions, m >= n signals, an
+  m x n Jacobian that sees every coordinate, a pose and ``s_ref`` of the mapping's lengths,
+  ``readings`` or ``s_ref`` but not both); and
   ``Idempotency-Key`` reused for a different request, which is a 422 by the IETF
   idempotency-key draft (the fuzzer reuses its example key). They are counted apart as
   ``semantic``, not hidden.
@@ -54,7 +57,11 @@ EXCLUDED_CHECKS = ["use_after_free"]  # soft delete: see the module docstring
 SEMANTIC_FIELDS = {"signal", "range_lo", "range_hi", "guidance", "s", "readings", "x", "position",
                    "tuples", "tolerance", "measured_offset", "Idempotency-Key", "mapping",
                    "x_uncertainty", "pose_sigma", "file", "changecal", "kind", "cells",
-                   "mappings", "mapping_id", "prune"}
+                   "mappings", "mapping_id", "prune",
+                   # n-D mappings: each coordinate's range_lo < range_hi and tolerance, each
+                   # signal's expression, m >= n, the Jacobian's shape and rank, a pose and
+                   # s_ref of the mapping's lengths, a reference's readings or s_ref
+                   "coordinates", "signals", "initial_jacobian", "reference", "s_ref"}
 
 
 def _error_fields(body: object) -> list[str]:

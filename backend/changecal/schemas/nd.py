@@ -7,7 +7,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationInfo, field_validator
 
 from changecal.schemas.common import (
     DEFAULT_SIGNAL_UNIT,
@@ -37,6 +37,9 @@ ShortName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]{0,39}$", descr
                                  "(at most 40), e.g. `x`, `theta`, `Fx`.")]
 Vector = Annotated[list[Number], Field(min_length=1, max_length=MAX_SIGNALS)]
 NdTupleSource = Literal["search", "manual_guidance", "seed"]
+#: The smallest noise band of an n-D signal: the method weighs signals in band units, and a
+#: reading (at most 1e12) over a band stays a number far from overflow.
+MIN_BAND = 1e-6
 
 
 class NdCoordinate(Strict_):
@@ -45,25 +48,17 @@ class NdCoordinate(Strict_):
 
     name: ShortName
     unit: UnitText
-    range_lo: Number
-    range_hi: Number
+    range_lo: Annotated[Number, Field(le=0, description="The lower end of a correction "
+                                      "(<= 0: the range contains the reference).")]
+    range_hi: Annotated[Number, Field(ge=0, description="The upper end (>= 0, > range_lo).")]
     tolerance: Tolerance | None = Field(default=None, description=(
         "How close is close enough in this coordinate (task units), at most the range span. "
         "Left out: derived, the coordinate's extent of one noise band through the initial "
         "Jacobian (`tolerance_source` says `derived`)."))
 
-    @field_validator("range_lo")
-    @classmethod
-    def _lo(cls, v: float) -> float:
-        if v > 0:
-            raise ValueError("must be <= 0: the range contains 0 (no change)")
-        return v
-
     @field_validator("range_hi")
     @classmethod
     def _hi(cls, v: float, info: ValidationInfo) -> float:
-        if v < 0:
-            raise ValueError("must be >= 0: the range contains 0 (no change)")
         lo = info.data.get("range_lo")
         if lo is not None and not v > lo:
             raise ValueError(f"must be greater than range_lo ({lo:g})")
@@ -84,7 +79,7 @@ class NdSignal(Strict_):
     name: ShortName | None = Field(default=None, description="Left out: s1, s2, … by position.")
     expression: SignalText
     unit: SignalUnit = DEFAULT_SIGNAL_UNIT
-    noise_band: NoiseBand
+    noise_band: Annotated[NoiseBand, Field(ge=MIN_BAND)]
 
 
 class NdReferenceIn(Strict_):
@@ -95,15 +90,16 @@ class NdReferenceIn(Strict_):
     pose: Annotated[Vector, Field(max_length=MAX_COORDINATES, description="p_ref, one number "
                                   "per coordinate (task units).")]
     readings: Readings | None = None
-    s_ref: Vector | None = Field(default=None, description="The signal vector at the "
-                                 "reference, one number per signal (instead of `readings`).")
+    s_ref: Vector | None = Field(default=None, validate_default=True, description=(
+        "The signal vector at the reference, one number per signal (instead of `readings`)."))
     note: Text = ""
 
-    @model_validator(mode="after")
-    def _one_of(self) -> NdReferenceIn:
-        if (self.readings is None) == (self.s_ref is None):
+    @field_validator("s_ref")
+    @classmethod
+    def _one_of(cls, v: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        if "readings" in info.data and (info.data["readings"] is None) == (v is None):
             raise ValueError("give either readings or s_ref (exactly one)")
-        return self
+        return v
 
 
 Jacobian = Annotated[list[Vector], Field(min_length=1, max_length=MAX_SIGNALS, description=
@@ -207,16 +203,18 @@ class NdTupleIn(Strict_):
     there (s follows from the reference). A search or a person's guidance found it."""
 
     x: Annotated[Vector, Field(max_length=MAX_COORDINATES)]
-    s: Vector | None = None
     readings: Readings | None = None
+    s: Vector | None = Field(default=None, validate_default=True, description=(
+        "The signal vector relative to the reference (instead of `readings`)."))
     source: NdTupleSource = "search"
     note: Text = ""
 
-    @model_validator(mode="after")
-    def _one_of(self) -> NdTupleIn:
-        if (self.readings is None) == (self.s is None):
+    @field_validator("s")
+    @classmethod
+    def _one_of(cls, v: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        if "readings" in info.data and (info.data["readings"] is None) == (v is None):
             raise ValueError("give either readings or s (exactly one)")
-        return self
+        return v
 
 
 class NdTuplesIn(Strict_):

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import replace
+from typing import Any, TypeVar
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -23,6 +25,8 @@ from changecal.method import readings as mr
 from changecal.method.nd_estimate import default_x_noise
 from changecal.service.common import expression
 from changecal.service.uow import RefitFirst, UnitOfWork, refit_outside
+
+T = TypeVar("T")
 
 
 def bands(row: nd.NdMapping) -> np.ndarray:
@@ -125,6 +129,26 @@ def require_reference(row: nd.NdMapping) -> tuple[np.ndarray, np.ndarray]:
             np.array(row.reference["s_ref"], dtype=float))
 
 
+@contextmanager
+def numerics(field: str = "readings") -> Iterator[None]:
+    """A computation the numbers given make impossible (an overflow, a singular system) is a
+    422 naming what was given, never a 500."""
+    try:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            yield
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise Invalid(f"these numbers leave the estimate undefined ({exc})", field=field) from None
+
+
+def guarded(work: Callable[..., T], field: str = "readings") -> Callable[..., T]:
+    """``work`` under :func:`numerics`."""
+    def run(*args: Any) -> T:
+        with numerics(field):
+            return work(*args)
+
+    return run
+
+
 def finite_list(values: Any, field: str) -> list[float]:
     out = [float(v) for v in np.asarray(values, dtype=float).reshape(-1)]
     if not all(math.isfinite(v) for v in out):
@@ -180,8 +204,16 @@ class NdFits:
         n, m = len(row.coordinates), len(row.signals)
         xs = [t.x for t in tuples if len(t.x) == n and len(t.s) == m]
         ss = [t.s for t in tuples if len(t.x) == n and len(t.s) == m]
-        fit = method.fit_nd(np.array(xs, dtype=float).reshape(-1, n),
-                            np.array(ss, dtype=float).reshape(-1, m), bands(row), jacobian0(row))
+        try:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                fit = method.fit_nd(np.array(xs, dtype=float).reshape(-1, n),
+                                    np.array(ss, dtype=float).reshape(-1, m), bands(row),
+                                    jacobian0(row))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            # tuples whose numbers the fit cannot take: the initial guess, and why
+            fit = method.fit_nd(np.zeros((0, n)), np.zeros((0, m)), bands(row), jacobian0(row))
+            return replace(fit, reason=f"the tuples could not be fitted ({exc}): the initial "
+                                       "Jacobian's linear inverse"), 0
         return fit, len(xs)
 
     def fitted(self, session: Session, row: nd.NdMapping) -> tuple[method.NdFit, int]:

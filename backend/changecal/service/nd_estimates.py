@@ -28,6 +28,7 @@ from changecal.service.nd_common import (
     NdFits,
     box,
     fit_public,
+    guarded,
     mapping_public,
     require_reference,
     signal_names,
@@ -41,7 +42,7 @@ FORWARD_ITERATIONS = 30
 FORWARD_MAX_STEP = 25.0
 #: A solved point counts when its inverse is within this fraction of the noise scale of x.
 FORWARD_TOLERANCE = 1e-3
-#: At most this many tuples in the function's answer (the newest).
+#: At most this many tuples in the function's answer (the first).
 FUNCTION_TUPLES = 2000
 
 
@@ -131,7 +132,7 @@ class NdEstimates:
                 fit=fit_public(fit, used), message=message, revision=row.revision,
                 readings_used=combined.used, ignored_channels=ignored)
 
-        return self.uow.read(work)
+        return self.uow.read(guarded(work))
 
     def nd_function(self, mapping_id: int, *, points: int = 41, grid: int = 21
                     ) -> sc.NdFunctionPublic:
@@ -178,4 +179,4 @@ class NdEstimates:
                       "coordinate with the others at the reference; null where unsolved. "
                       f"Signals: {', '.join(signal_names(row.signals))}."))
 
-        return self.uow.read(work)
+        return self.uow.read(guarded(work, "mapping_id"))

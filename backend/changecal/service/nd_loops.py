@@ -32,6 +32,7 @@ from changecal.service.nd_common import (
     bands,
     box,
     finite_list,
+    guarded,
     require_reference,
     signal_vector,
 )
@@ -156,7 +157,7 @@ class NdLoops:
             names = [c["name"] for c in mapping.coordinates]
             return loop_public(loop, names, learned, ignored)
 
-        return self.uow.write(actor=actor, idem=idem, out=sc.NdLoopPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.NdLoopPublic, work=guarded(work))
 
     def observe_nd_loop(self, loop_id: int, raw_readings: dict[str, Any], *, after_move: int,
                         actor: str, idem: IdempotencyKey | None = None) -> sc.NdLoopPublic:
@@ -189,7 +190,7 @@ class NdLoops:
             session.flush()
             return loop_public(loop, [c["name"] for c in mapping.coordinates], learned, ignored)
 
-        return self.uow.write(actor=actor, idem=idem, out=sc.NdLoopPublic, work=work)
+        return self.uow.write(actor=actor, idem=idem, out=sc.NdLoopPublic, work=guarded(work))
 
     def abort_nd_loop(self, loop_id: int, reason: str, *, actor: str,
                       idem: IdempotencyKey | None = None) -> sc.NdLoopPublic:

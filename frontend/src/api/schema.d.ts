@@ -2362,9 +2362,15 @@ export interface components {
              * @description A short name: a letter or _, then letters, digits or _ (at most 40), e.g. `x`, `theta`, `Fx`.
              */
             name: string;
-            /** Range Hi */
+            /**
+             * Range Hi
+             * @description The upper end (>= 0, > range_lo).
+             */
             range_hi: number;
-            /** Range Lo */
+            /**
+             * Range Lo
+             * @description The lower end of a correction (<= 0: the range contains the reference).
+             */
             range_lo: number;
             /**
              * Tolerance
@@ -2963,7 +2969,10 @@ export interface components {
             readings?: {
                 [key: string]: number | number[];
             } | null;
-            /** S */
+            /**
+             * S
+             * @description The signal vector relative to the reference (instead of `readings`).
+             */
             s?: number[] | null;
             /**
              * Source
