@@ -341,3 +341,19 @@ def test_extreme_numbers_are_answered_never_a_server_error(client: TestClient, b
     r = client.post(API + "/nd-mappings", json=peg_mapping(name="Tiny", signals=[
         dict(expression=e, noise_band=1e-7) for e in ("fx", "fy")]))
     assert r.status_code == 422 and field_of(r) == {"signals.0.noise_band", "signals.1.noise_band"}
+
+
+def test_a_retried_reading_is_answered_once(client: TestClient):
+    rng = np.random.default_rng(5)
+    mid = with_reference(client, rng)["id"]
+    peg = peghole.PegAtHole.at_reference(2.0, 2.0)
+    loop = client.post(f"{API}/nd-mappings/{mid}/loops",
+                       json={"readings": raw(peg.readings(9, rng))}).json()
+    peg.correct(loop["move"])
+    body = {"readings": raw(peg.readings(9, rng)), "after_move": 1}
+    first = client.post(f"{API}/nd-loops/{loop['id']}/readings", json=body,
+                        headers={"Idempotency-Key": "step-1"})
+    again = client.post(f"{API}/nd-loops/{loop['id']}/readings", json=body,
+                        headers={"Idempotency-Key": "step-1"})
+    assert first.status_code == again.status_code == 200 and first.json() == again.json()
+    assert len(client.get(f"{API}/nd-loops/{loop['id']}").json()["steps"]) == 2
