@@ -69,6 +69,22 @@ MATRIX: dict[tuple[str, str], str | None] = {
     ("GET", "/tokens"): "admin",
     ("POST", "/tokens"): "admin",
     ("DELETE", "/tokens/{token_id}"): "admin",
+    # mappings of several coordinates (issue 15)
+    ("GET", "/nd-mappings"): "viewer",
+    ("POST", "/nd-mappings"): "operator",
+    ("GET", "/nd-mappings/{mapping_id}"): "viewer",
+    ("PATCH", "/nd-mappings/{mapping_id}"): "operator",
+    ("DELETE", "/nd-mappings/{mapping_id}"): "operator",
+    ("POST", "/nd-mappings/{mapping_id}/reference"): "operator",
+    ("GET", "/nd-mappings/{mapping_id}/tuples"): "viewer",
+    ("POST", "/nd-mappings/{mapping_id}/tuples"): "operator",
+    ("POST", "/nd-mappings/{mapping_id}/estimate"): "controller",
+    ("GET", "/nd-mappings/{mapping_id}/function"): "viewer",
+    ("POST", "/nd-mappings/{mapping_id}/loops"): "controller",
+    ("GET", "/nd-mappings/{mapping_id}/loops"): "viewer",
+    ("GET", "/nd-loops/{loop_id}"): "viewer",
+    ("POST", "/nd-loops/{loop_id}/readings"): "controller",
+    ("POST", "/nd-loops/{loop_id}/abort"): "controller",
 }
 
 BODIES = {
