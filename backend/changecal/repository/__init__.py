@@ -52,6 +52,7 @@ from changecal.repository.mappings import (
     list_references,
     mapping_name_taken,
     mapping_names,
+    mapping_view,
     mapping_with_offsets,
     mappings_in_cell,
     newest_references,
@@ -101,6 +102,7 @@ from changecal.repository.tuples import (
 
 __all__ = [
     "get_mapping",
+    "mapping_view",
     "mapping_with_offsets",
     "next_number",
     "active_tuple_points",

@@ -53,6 +53,36 @@ def mapping_with_offsets(session: Session, *, mapping_id: int
     return rows[0][0], {r[1]: float(r[2]) for r in rows if r[1] is not None}
 
 
+#: Built once: one mapping with everything its public view shows, in one SELECT (its reference
+#: and open drift episode outer-joined, its active tuples and pending steps counted).
+_ACTIVE_TUPLES = (select(func.count()).select_from(m.CalibrationTuple)
+                  .where(m.CalibrationTuple.mapping_id == m.Mapping.id,
+                         m.CalibrationTuple.active.is_(True))
+                  .correlate(m.Mapping).scalar_subquery())
+_PENDING_STEPS = (select(func.count()).select_from(m.GuidanceStep)
+                  .where(m.GuidanceStep.mapping_id == m.Mapping.id,
+                         m.GuidanceStep.status == "pending")
+                  .correlate(m.Mapping).scalar_subquery())
+_MAPPING_VIEW = (
+    select(m.Mapping, m.Reference, m.DriftEpisode, _ACTIVE_TUPLES, _PENDING_STEPS)
+    .outerjoin(m.Reference, m.Reference.id == m.Mapping.reference_id)
+    .outerjoin(m.DriftEpisode, (m.DriftEpisode.id == m.Mapping.open_drift_episode_id)
+               & (m.DriftEpisode.status == "open"))
+    .where(m.Mapping.id == bindparam("mapping_id"), m.Mapping.deleted_at.is_(None)))
+
+
+def mapping_view(session: Session, *, mapping_id: int
+                 ) -> tuple[m.Mapping, m.Reference | None, m.DriftEpisode | None, int, int]:
+    """A mapping (not deleted), its current reference, its open drift episode, and its
+    active tuples and pending guidance steps counted: what its public view shows, in one
+    SELECT. A deleted or missing mapping raises as :func:`get_mapping` does."""
+    row = session.execute(_MAPPING_VIEW, {"mapping_id": mapping_id}).one_or_none()
+    if row is None:
+        get_mapping(session, mapping_id=mapping_id)   # raises: deleted (410) or missing (404)
+    assert row is not None
+    return row[0], row[1], row[2], int(row[3] or 0), int(row[4] or 0)
+
+
 def next_number(session: Session, *, mapping_id: int, kind: str) -> int:
     """The next attempt's (``kind="attempt"``) or corrective loop's (``"loop"``) number within
     the mapping: 1, 2, … One UPDATE of the mapping's row, which holds its lock to the end of the

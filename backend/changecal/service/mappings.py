@@ -55,24 +55,10 @@ class Mappings:
                 if len(rows) > 1 else {})
         out = []
         for r in rows:
-            ep = drifts.get(r.id)
             ref = (refs.get(r.reference_id) or repo.get_reference(
                 session, reference_id=r.reference_id)) if r.reference_id else None
-            sigma, sigma_source = noise_sigma(r)
-            out.append(sc.MappingPublic(
-                **{f: getattr(r, f) for f in CONFIG_FIELDS},
-                id=r.id,
-                channels=list(expression(r.signal).channels),
-                case="corrective_loop" if r.motion_alters_signal else "estimate",
-                reference=sc.ReferencePublic.model_validate(ref, from_attributes=True) if ref else None,
-                revision=r.revision, active_tuples=tuples.get(r.id, 0),
-                pending_steps=pending.get(r.id, 0), created_at=r.created_at,
-                updated_at=r.updated_at, deleted_at=r.deleted_at,
-                drift=episode_public(ep, r.unit) if ep is not None else None,
-                drift_statistic=round(md.Monitor.from_dict(r.drift_monitor).statistic, 3),
-                tolerance_source=r.tolerance_source,
-                noise_sigma=sigma, noise_sigma_source=sigma_source,
-            ))
+            out.append(view_of(r, ref, drifts.get(r.id), tuples.get(r.id, 0),
+                               pending.get(r.id, 0)))
         return out
 
     def create_mapping(self, body: sc.MappingCreate, *, actor: str,
@@ -114,8 +100,8 @@ class Mappings:
         self.uow.read(lambda s: repo.get_mapping(s, mapping_id=mapping_id, include_deleted=True))
 
     def get_mapping(self, mapping_id: int) -> sc.MappingPublic:
-        return self.uow.read(lambda s: self.public(
-            s, [repo.get_mapping(s, mapping_id=mapping_id)])[0])
+        # one SELECT (repo.mapping_view), not one per relation
+        return self.uow.read(lambda s: view_of(*repo.mapping_view(s, mapping_id=mapping_id)))
 
     def update_mapping(self, mapping_id: int, body: sc.MappingUpdate, *, actor: str,
                        idem: IdempotencyKey | None = None) -> sc.MappingPublic:
@@ -318,3 +304,23 @@ def refuse_lookalikes(session: Session, *, except_id: int | None = None,
                 "that differ only in case, width or compatibility forms, invisible "
                 f"characters or spacing are taken for one another; use '{other}' itself "
                 "or a name that reads differently", field=field)
+
+
+def view_of(r: m.Mapping, ref: m.Reference | None, episode: m.DriftEpisode | None,
+            active_tuples: int, pending_steps: int) -> sc.MappingPublic:
+    """A mapping as the API shows it, from its row and what its view reads with it."""
+    sigma, sigma_source = noise_sigma(r)
+    return sc.MappingPublic(
+        **{f: getattr(r, f) for f in CONFIG_FIELDS},
+        id=r.id,
+        channels=list(expression(r.signal).channels),
+        case="corrective_loop" if r.motion_alters_signal else "estimate",
+        reference=sc.ReferencePublic.model_validate(ref, from_attributes=True) if ref else None,
+        revision=r.revision, active_tuples=active_tuples,
+        pending_steps=pending_steps, created_at=r.created_at,
+        updated_at=r.updated_at, deleted_at=r.deleted_at,
+        drift=episode_public(episode, r.unit) if episode is not None else None,
+        drift_statistic=round(md.Monitor.from_dict(r.drift_monitor).statistic, 3),
+        tolerance_source=r.tolerance_source,
+        noise_sigma=sigma, noise_sigma_source=sigma_source,
+    )
