@@ -115,9 +115,10 @@ PAPER_CONTROLLER = ControllerConfig()
 #: instead of Table 2's 5.0, which is 3 σ of a single reading); the search reports the centre
 #: of the probes that held. The Rotation noise band stays Table 2's 10.0. Drift policy
 #: ``auto`` (the service's default for new mappings); sensor 1's offset tracked from the
-#: reference moments with a known pose.
+#: reference moments with a known pose; a right guess confirmed with sensor 1's readings of the
+#: rod aligned at ``p_ref`` (the service measures the grasp offset from them).
 DEFAULT_CONTROLLER = ControllerConfig(estimator="auto", readings=9, aggregate="trimmed",
                                       distance_noise_band=None,
                                       search_report="center", drift_policy="auto",
                                       track_offsets="known_pose",
-                                      operator="applies_sensor_offsets")
+                                      operator="applies_sensor_offsets", measure_offset=True)
