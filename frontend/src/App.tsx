@@ -9,6 +9,8 @@ import { GuidancePage, instruction } from "./pages/GuidancePage";
 import { MappingEditor } from "./pages/MappingEditor";
 import { MappingPage } from "./pages/MappingPage";
 import { MappingsList } from "./pages/MappingsList";
+import { NdMappingEditor } from "./pages/NdMappingEditor";
+import { NdMappingPage } from "./pages/NdMappingPage";
 import { SignIn } from "./pages/SignIn";
 
 type Boot = { state: "loading" } | { state: "signin"; reason: string | null } | { state: "ready"; who: WhoAmI } | { state: "down"; message: string };
@@ -112,6 +114,27 @@ function Shell({ who, onSignOut, onSignIn }: { who: WhoAmI; onSignOut: () => voi
       </div>
     );
   else if (top === "mappings" && route[1] && /^\d+$/.test(route[1])) page = <MappingPage id={Number(route[1])} tab={route[2]} />;
+  else if (top === "nd-mappings" && route[1] === "new")
+    page = (
+      <div className="new-mapping" data-testid="new-nd-mapping-page">
+        <header className="page-head">
+          <div>
+            <div className="crumbs">
+              <a href="#/mappings">Mappings</a> /
+            </div>
+            <h1>New mapping of several coordinates</h1>
+            <p className="muted">
+              One mapping that learns several coordinates of the part together from several signals, e.g. a peg's offset in x and y from a wrist
+              force sensor's Fx and Fy, when every signal feels every coordinate. Its corrective loop moves in all of them at once (Broyden's method).
+            </p>
+          </div>
+        </header>
+        <section className="card">
+          <NdMappingEditor />
+        </section>
+      </div>
+    );
+  else if (top === "nd-mappings" && route[1] && /^\d+$/.test(route[1])) page = <NdMappingPage id={Number(route[1])} />;
   else page = <MappingsList />;
 
   return (
@@ -124,7 +147,7 @@ function Shell({ who, onSignOut, onSignIn }: { who: WhoAmI; onSignOut: () => voi
           ChangeCal
         </a>
         <nav className="nav">
-          <a href="#/mappings" data-nav="" className={top === "mappings" ? "active" : ""}>
+          <a href="#/mappings" data-nav="" className={top === "mappings" || top === "nd-mappings" ? "active" : ""}>
             Mappings
           </a>
           <a href="#/guidance" data-nav="" className={top === "guidance" ? "active" : ""} data-testid="nav-guidance">

@@ -211,3 +211,8 @@ export function exampleSeedFile(m: { range_lo: number; range_hi: number; noise_b
   });
   return ["x,s,note", ...rows].join("\n");
 }
+
+/** A mapping of several coordinates' shape in words: "2 coordinates from 2 signals". */
+export function ndShape(n: number, m: number): string {
+  return `${n === 1 ? "1 coordinate" : `${n} coordinates`} from ${m === 1 ? "1 signal" : `${m} signals`}`;
+}

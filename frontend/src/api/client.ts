@@ -29,6 +29,12 @@ export type ServiceInfo = Schemas["ServiceInfo"];
 export type DriftEpisode = Schemas["DriftEpisodePublic"];
 export type DriftAction = Schemas["DriftAction"];
 export type ReferenceCheck = Schemas["ReferenceCheckPublic"];
+export type NdMapping = Schemas["NdMappingPublic"];
+export type NdMappingCreate = Schemas["NdMappingCreate"];
+export type NdTuple = Schemas["NdTuplePublic"];
+export type NdFunction = Schemas["NdFunctionPublic"];
+export type NdLoop = Schemas["NdLoopPublic"];
+export type NdFit = Schemas["NdFitPublic"];
 
 type Op<K extends OperationId> = operations[K];
 type PathOf<K extends OperationId> = Op<K> extends { parameters: { path: infer P } } ? P : undefined;
@@ -212,4 +218,9 @@ export async function allPages<T>(page: (query: { limit: number; offset: number 
 /** Every mapping (`GET /mappings` answers 100 a page by default). */
 export function allMappings(args: { includeDeleted?: boolean; signal?: AbortSignal } = {}): Promise<Mapping[]> {
   return allPages((q) => api("list_mappings", { query: { ...q, include_deleted: args.includeDeleted }, signal: args.signal }));
+}
+
+/** Every mapping of several coordinates (`GET /nd-mappings`, a resource of its own). */
+export function allNdMappings(args: { includeDeleted?: boolean; signal?: AbortSignal } = {}): Promise<NdMapping[]> {
+  return allPages((q) => api("list_nd_mappings", { query: { ...q, include_deleted: args.includeDeleted }, signal: args.signal }));
 }

@@ -4,6 +4,7 @@ import { Loading, Notice, WriteButton } from "../components/ui";
 import { VerdictChip } from "../components/Verdict";
 import { caseShort, coordinateLabel, median, num, pct, qty, when } from "../format";
 import { go, useEvents, useLiveRefresh, useResource } from "../hooks";
+import { NdMappingsSection } from "./NdMappingsSection";
 
 interface Row {
   m: Mapping;
@@ -80,6 +81,9 @@ export function MappingsList() {
         <div className="head-side">
           <WriteButton className="btn primary" onClick={() => go("mappings/new")} data-testid="new-mapping">
             + New mapping
+          </WriteButton>
+          <WriteButton className="btn" onClick={() => go("nd-mappings/new")} data-testid="new-nd-mapping" title="A mapping that learns several coordinates together from several signals">
+            + Several coordinates
           </WriteButton>
         </div>
       </header>
@@ -193,6 +197,7 @@ export function MappingsList() {
         Expected error: the median, over the signal range, of how far a correction may be off, in the mapping's unit. Last 20: of the last 20
         executions, the share right first time (estimate &amp; check) or aligned with a single move (corrective loop).
       </p>
+      <NdMappingsSection />
     </div>
   );
 }
