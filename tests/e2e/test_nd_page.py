@@ -71,7 +71,7 @@ def error_for(page, field: str):
     return page.locator(f'[data-error-for="{field}"]')
 
 
-def test_create_through_the_form_a_refusal_by_its_field(ui, api):
+def test_create_through_the_form_a_refusal_by_its_field(ui, api, axe_source):  # noqa: F811
     page = ui.page
     ui.open("mappings")
     page.get_by_test_id("nd-mappings").wait_for()
@@ -90,6 +90,8 @@ def test_create_through_the_form_a_refusal_by_its_field(ui, api):
     assert tol.get_attribute("aria-invalid") == "true"
     assert "one value needs a change" in page.get_by_test_id("form-summary").inner_text()
     ui.shot("refused-tolerance")
+    found = violations(page, axe_source)
+    assert not found, report({"nd-mappings/new": found})
     assert api.get("/nd-mappings").json() == []   # nothing stored
 
     # a first guess that cannot tell x from y: refused as the first guess, said where it is
@@ -114,6 +116,21 @@ def test_create_through_the_form_a_refusal_by_its_field(ui, api):
     assert page.get_by_test_id("nd-shape").inner_text() == "2 coordinates from 2 signals"
     assert page.get_by_test_id("nd-reference").inner_text() == "No reference yet"
     ui.shot("created")
+
+    # the reference, through its form: a reading left out is named by its channel
+    ref = page.get_by_test_id("nd-reference-form")
+    ref.get_by_label("Reading of fx").fill("0.05")
+    ref.get_by_test_id("record-nd-reference").click()
+    err = error_for(page, "readings.fy")
+    err.wait_for()
+    assert "valid number" in err.inner_text(), err.inner_text()
+    assert api.get(f"/nd-mappings/{m['id']}").json()["reference"] is None
+    ref.get_by_label("Reading of fy").fill("-0.02")
+    ref.get_by_test_id("record-nd-reference").click()
+    page.get_by_test_id("nd-reference-again").wait_for()
+    got = api.get(f"/nd-mappings/{m['id']}").json()["reference"]
+    assert got["pose"] == [0.0, 0.0] and got["s_ref"] == [0.05, -0.02], got
+    assert "p_ref 0 mm, 0 mm" in page.get_by_test_id("nd-reference").inner_text()
 
     ui.open("mappings")
     row = page.locator('[data-nd-mapping-row="Peg"]')

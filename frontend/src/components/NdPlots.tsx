@@ -5,7 +5,7 @@
  * the function's grid, the tuples and a corrective loop's path. Each plot is named, described in
  * words and offers its numbers as a table, like the 1-D plots.
  */
-import { useId } from "react";
+import { useId, useLayoutEffect, useRef, useState } from "react";
 import type uPlot from "uplot";
 import type { NdFunction, NdLoop, NdTuple } from "../api/client";
 import { qty, sig, sourceInfo, unitSymbol } from "../format";
@@ -168,15 +168,33 @@ export function contourSegments(xs: number[], ys: number[], v: (number | null)[]
   return out;
 }
 
-const W = 600;
-const H = 460;
 const PAD = { left: 58, right: 16, top: 14, bottom: 46 };
+
+/** The width of `ref`'s element as it is laid out (the plane is drawn at its real size, so its
+ *  text stays readable on a phone rather than shrinking with a fixed viewBox). */
+function useWidth(fallback: number): [React.RefObject<HTMLDivElement | null>, number] {
+  const ref = useRef<HTMLDivElement>(null);
+  const [w, setW] = useState(fallback);
+  useLayoutEffect(() => {
+    const el = ref.current;
+    if (!el) return;
+    const on = () => setW(Math.max(260, Math.floor(el.clientWidth)));
+    on();
+    const ro = new ResizeObserver(on);
+    ro.observe(el);
+    return () => ro.disconnect();
+  }, []);
+  return [ref, w];
+}
 
 /** The plane of the two coordinates: contours of each signal, the tuples, a loop's path. */
 export function PlanePlot({ fn, loop }: { fn: NdFunction; loop: NdLoop | null }) {
   const descriptionId = useId();
+  const [box, width] = useWidth(600);
   const grid = fn.grid;
   if (!grid) return null;
+  const W = Math.min(width, 760);
+  const H = Math.round(Math.min(W * 0.8, 560));
   const [cx, cy] = fn.coordinates;
   const xr: [number, number] = [Math.min(cx.range_lo, grid.x[0]), Math.max(cx.range_hi, grid.x[grid.x.length - 1])];
   const yr: [number, number] = [Math.min(cy.range_lo, grid.y[0]), Math.max(cy.range_hi, grid.y[grid.y.length - 1])];
@@ -217,10 +235,12 @@ export function PlanePlot({ fn, loop }: { fn: NdFunction; loop: NdLoop | null })
   const gi = spread(grid.y.length, 7);
   const gj = spread(grid.x.length, 7);
   return (
-    <div className="plot-wrap plane" data-testid="nd-plane">
+    <div className="plot-wrap plane" data-testid="nd-plane" ref={box}>
       <svg
         viewBox={`0 0 ${W} ${H}`}
         className="plane-svg"
+        width={W}
+        height={H}
         role="img"
         aria-label={`The plane of ${cx.name} and ${cy.name}: the estimate's contour lines, the tuples${loop ? " and corrective loop's path" : ""}`}
         aria-describedby={descriptionId}

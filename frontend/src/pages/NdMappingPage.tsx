@@ -9,6 +9,7 @@ import { PlanePlot, SliceChart } from "../components/NdPlots";
 import { Loading, Notice, Stat, useShowMore } from "../components/ui";
 import { median, ndShape, qty, sig, sourceInfo, unitSymbol, when } from "../format";
 import { useLiveRefresh, useResource } from "../hooks";
+import { NdReferenceForm } from "./NdReferenceForm";
 
 interface Loaded {
   m: NdMapping;
@@ -136,11 +137,15 @@ export function NdMappingPage({ id }: { id: number }) {
           )}
         </div>
       </header>
-      {!m.reference && (
-        <Notice kind="warn" title="First: record the reference">
-          Before the robot can ask for corrections, ChangeCal needs to know what “no change” looks like: the pose and the readings there, from the
-          controller (<code>POST /api/v1/nd-mappings/{m.id}/reference</code>).
-        </Notice>
+      {!m.reference && !m.deleted_at && (
+        <section className="card" aria-labelledby="nd-ref-h">
+          <h2 id="nd-ref-h">First: record the reference</h2>
+          <p>
+            Before the robot can ask for corrections, ChangeCal needs to know what “no change” looks like. A controller records it with{" "}
+            <code>POST /api/v1/nd-mappings/{m.id}/reference</code>; or here:
+          </p>
+          <NdReferenceForm m={m} onRecorded={data.reload} />
+        </section>
       )}
       {m.deleted_at && <Notice kind="warn">This mapping was deleted on {when(m.deleted_at)}. Its history stays readable; nothing new is learned.</Notice>}
 
@@ -267,6 +272,13 @@ export function NdMappingPage({ id }: { id: number }) {
           </>
         )}
       </section>
+
+      {m.reference && !m.deleted_at && (
+        <details className="card advanced" data-testid="nd-reference-again">
+          <summary>Record the reference again</summary>
+          <NdReferenceForm m={m} onRecorded={data.reload} />
+        </details>
+      )}
 
       <section className="card" aria-labelledby="nd-tuples-h">
         <h2 id="nd-tuples-h">Tuples</h2>
