@@ -211,6 +211,16 @@ def test_the_page_shows_slices_plane_errors_loops_and_tuples(ui, api, peg, axe_s
     found = violations(page, axe_source)
     assert not found, report({f"nd-mappings/{mid}": found})
 
+    # live: a tuple posted by the controller appears without a reload
+    rng = np.random.default_rng(11)
+    ok = api.post(f"/nd-mappings/{mid}/tuples", json={"tuples": [
+        {"x": [1.5, -1.5], "readings": raw(peghole.PegAtHole.at_reference(1.5, -1.5)
+                                           .readings(9, rng)), "source": "manual_guidance"}]})
+    assert ok.status_code == 201, ok.text
+    wait_js(page, "n => document.querySelectorAll('[data-testid=nd-tuples-table] tbody tr')"
+                  ".length === n", len(tuples) + 1)
+    assert page.locator("[data-testid=nd-plane-tuples] circle").count() == len(tuples) + 1
+
 
 @pytest.mark.parametrize("width", (390, 768))
 def test_the_page_and_form_on_small_screens(browser, app_server, peg, request, width):
