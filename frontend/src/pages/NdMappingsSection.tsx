@@ -32,7 +32,7 @@ export function NdMappingsSection() {
       {rows.data.length === 0 ? (
         <p className="muted">
           None yet. When several signals each feel several coordinates (a peg's x and y in a force sensor's Fx and Fy), one mapping learns them
-          together: <a href="#/nd-mappings/new">create one</a>.
+          together: <a href="#/nd-mappings/new" className="in-text">create one</a>.
         </p>
       ) : (
         <div className="table-scroll" tabIndex={0} role="region" aria-label="Mappings of several coordinates">
