@@ -711,8 +711,14 @@ class CellRunner:
             cell.add_listener(fn)
         self.scenario = scenario
         self.cell = cell
-        self.brain = ServiceBrain(self.client, names)
-        self.controller = Controller(cell, self.brain, cfg)
+        if scenario.alignment == "2d":   # one n-D mapping (x, θ) instead of Rotation
+            from .rod2d_controller import Rod2dBrain, Rod2dController
+
+            self.brain = Rod2dBrain(self.client, names)
+            self.controller = Rod2dController(cell, self.brain, cfg)
+        else:
+            self.brain = ServiceBrain(self.client, names)
+            self.controller = Controller(cell, self.brain, cfg)
         self.mapping_names = names
 
     # -------------------------------------------------------------- controls

@@ -26,6 +26,11 @@ different sensor or a drifting one needs its own change function).
 ``other-sensor``   two Sharp GP2Y0A21YK instead (same range, another curve: d = 29.988 V^-1.173).
 ``manual``         no search: after a failed grasp a person guides the robot onto the rod and
                    confirms in the browser; the controller waits.
+``rod-2d``         issue 15's 2-D rod: the paper's cell and Distance attempt, then, with the rod
+                   held at the reference off-centre in the cup (the grasp's error, within the
+                   ±10 mm the cup forgives) and turned (±10°), ONE 2-D mapping (x, θ) from
+                   (sensor1, sensor2) aligns both through the service's n-D corrective loop
+                   (:mod:`sim.rod2d_controller`; ``alignment="2d"``).
 ``zoo-<name>``     both sensors the zoo sensor ``<name>`` (:mod:`sim.zoo`: Sharp tables, an
                    ultrasonic ranger, inductive, Hall + magnet, LVDT, load cell, a potentiometer
                    with backlash); :func:`zoo_scenario` makes the cell variations (grasp
@@ -36,6 +41,7 @@ different sensor or a drifting one needs its own change function).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 from .cell import BracketShift, CellConfig
 from .controller_config import DEFAULT_CONTROLLER, ControllerConfig, MappingNames
@@ -53,6 +59,9 @@ class Scenario:
     cell: CellConfig = field(default_factory=CellConfig)
     controller: ControllerConfig = DEFAULT_CONTROLLER
     tag: str = ""
+    #: how the rod is aligned at the reference: ``1d`` the Rotation mapping's corrective loop
+    #: (the paper), ``2d`` one n-D mapping (x, θ) from (sensor1, sensor2), both at once
+    alignment: Literal["1d", "2d"] = "1d"
 
     @property
     def mapping_names(self) -> MappingNames:
@@ -118,6 +127,12 @@ SCENARIOS: dict[str, Scenario] = {
             "After a failed grasp a person guides the robot onto the rod and confirms in the "
             "browser; the controller waits for the confirmation.",
             controller=replace(DEFAULT_CONTROLLER, guidance="manual"), tag="manual"),
+        Scenario(
+            "rod-2d", "The rod off-centre and turned: one 2-D mapping (issue 15)",
+            "The paper's cell and Distance attempt; at the reference the rod sits off-centre in "
+            "the cup (the grasp's error) and turned, both sensors see both, and one 2-D "
+            "mapping (x, θ) from (sensor1, sensor2) aligns both with a Broyden loop.",
+            tag="rod-2d", alignment="2d"),
     )
 }
 
