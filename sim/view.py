@@ -47,6 +47,7 @@ from sim.snapshot import CellSnapshot, Counters, Pose
 
 if TYPE_CHECKING:
     from changecal.sdk import Sensor, SensorUpdate
+    from sim.view_nd import NdGuiHandles, NdLive, NdView
 
 MM = 1e-3  # viser works in metres
 
@@ -172,6 +173,30 @@ class RealRunner:
         if key == "rotation":
             return cell.true_rotation_function(x, cell.t)
         return None
+
+    def nd_live(self) -> NdLive | None:
+        """The 2-D alignment (scenario ``rod-2d``): the mapping's name, the alignment under way
+        and the finished ones, the simulation's truth; None for a 1-D scenario (not part of
+        :class:`ViewRunner`, like :meth:`sensor1_track`)."""
+        from sim.view_nd import live_from
+
+        ctl = self.inner.controller
+        view = getattr(ctl, "alignment_view", None)
+        if not callable(view):
+            return None
+        current, history = view()
+        return live_from(ctl.brain.nd_name, current, history)
+
+    def nd_true(self, coordinate: int, x: np.ndarray) -> np.ndarray | None:
+        """(2, len(x)): sensor 1 and 2 relative to the reference, noise-free, for the gripped
+        rod displaced along ``coordinate`` (0: x in mm, 1: θ in degrees), the other at 0."""
+        from sim.rod2d import true_counts
+
+        cfg = self.inner.cell.config
+        ref = true_counts(0.0, 0.0, cfg)
+        pose = (lambda v: (v, 0.0)) if coordinate == 0 else (lambda v: (0.0, v))
+        return np.array([true_counts(*pose(float(v)), cfg) - ref
+                         for v in np.asarray(x, float)]).T.reshape(2, -1)
 
     def sensor1_track(self) -> tuple[str, list[OffsetSample]]:
         """The service's name of the cell and sensor 1 after each execution of the current
@@ -833,6 +858,7 @@ class GuiHandles:
     plots: dict[str, viser.GuiUplotHandle]
     offsets: viser.GuiUplotHandle
     offset_text: viser.GuiMarkdownHandle
+    nd: NdGuiHandles | None = None  # the 2-D mapping's folder (sim.view_nd), hidden for 1-D
 
 
 def build_offset_plot(gui: viser.GuiApi, service: bool
@@ -897,6 +923,9 @@ def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[Plo
                 axes=(viser.uplot.Axis(label=spec.x_label),
                       signal_axis("" if service else "counts")),  # the fake cell: raw ADC
                 legend=viser.uplot.Legend(show=True, live=False), aspect=1.35)
+        from sim.view_nd import build_nd_gui
+
+        nd = build_nd_gui(gui)  # shown in place of the Rotation plot for a 2-D scenario
         service_text = gui.add_markdown("Service: not read yet.")
     panel.dock_left()
     panel.set_width(400)
@@ -934,7 +963,7 @@ def build_gui(server: viser.ViserServer, runner: ViewRunner, plots: Sequence[Plo
 
     return GuiHandles(play=play, speed=speed, run_n=run_n, run=run, new_rod=new_rod,
                       scenario=scenario, status=status, counters=counters, service=service_text,
-                      plots=uplots, offsets=offsets, offset_text=offset_text)
+                      plots=uplots, offsets=offsets, offset_text=offset_text, nd=nd)
 
 
 # ---------------------------------------------------------------------------- the app
@@ -954,6 +983,8 @@ class CellView:
         self.url = url
         self.hz = hz
         self.plots = tuple(plots)
+        self.poll_seconds = poll_seconds
+        self.nd: NdView | None = None  # the 2-D mapping's scene and plots (sim.view_nd)
         self.server = viser.ViserServer(host=host, port=port, label="ChangeCal cell",
                                         verbose=False)
         self._stop = threading.Event()
@@ -985,6 +1016,12 @@ class CellView:
         snap = self.runner.snapshot()
         self.gui = build_gui(self.server, self.runner, self.plots, service=self._feed is not None)
         self.scene = build_scene(self.server, snap)
+        if self.gui.nd is not None:
+            from sim.view_nd import build_nd_view
+
+            hide = [self.gui.plots[k] for k in ("rotation",) if k in self.gui.plots]
+            self.nd = build_nd_view(self.server, self.runner, self.gui.nd, snap,
+                                    hide_when_2d=hide).start(self.url, self.poll_seconds)
         self.server.initial_camera.position = (-1.05, -1.95, 1.5)
         self.server.initial_camera.look_at = (0.18, 0.15, 0.0)
         self.server.initial_camera.fov = math.radians(55.0)
@@ -1001,6 +1038,8 @@ class CellView:
             self._thread.join(timeout=5)
         if self._feed is not None:
             self._feed.stop()
+        if self.nd is not None:
+            self.nd.stop()
         self.server.stop()
 
     def _scene_loop(self) -> None:
@@ -1012,6 +1051,8 @@ class CellView:
                 snap = self.runner.snapshot()
                 with self.server.atomic():
                     update_scene(self.scene, snap)
+                    if self.nd is not None:
+                        self.nd.update(snap)
                     self.gui.status.content = status_markdown(
                         snap, self.runner.running, self.runner.speed,
                         getattr(self.runner, "pending_scenario", None))
@@ -1127,7 +1168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--speed", type=float, default=1.0, help="initial speed, × real time")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the cell")
     parser.add_argument("--scenario", default="paper", help="the cell's scenario (paper, "
-                        "drift-warmup, drift-step, more-noise, other-sensor, manual)")
+                        "drift-warmup, drift-step, more-noise, other-sensor, manual, rod-2d)")
     parser.add_argument("--fake", action="store_true",
                         help="show the scripted fake cell instead of the simulated one")
     args = parser.parse_args(argv)
