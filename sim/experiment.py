@@ -62,7 +62,7 @@ from .runs import (
     service_for,
     start_service,
 )
-from .scenarios import scenario_names
+from .scenarios import get_scenario, scenario_names
 
 # Configuration, CONFIGS, RunResult, run_one, start_service, service_for, command_line:
 # sim.runs's, named here too for the callers of old
@@ -268,7 +268,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed0", type=int, default=0, help="first seed (0)")
     p.add_argument("--configs", default=",".join(DEFAULT_CONFIGS),
                    help=f"comma-separated, from: {', '.join(CONFIGS)} (default: %(default)s)")
-    p.add_argument("--scenario", default="paper", choices=scenario_names())
+    # the 1-D program's scenarios (rod-2d's 2-D alignment is measured by bench/nd_offline.py)
+    p.add_argument("--scenario", default="paper",
+                   choices=[n for n in scenario_names() if get_scenario(n).alignment == "1d"])
     p.add_argument("--url", help="use this ChangeCal service instead of starting one")
     p.add_argument("--out", default="experiment-results", help="output folder (%(default)s)")
     p.add_argument("--jobs", type=int, default=3, help="runs in parallel (threads; %(default)s)")

@@ -22,17 +22,18 @@ own axis, both in one straight motion (:meth:`Rod2dController.move_by`).
 
 The mapping (:meth:`Rod2dBrain.setup`): coordinates ``x`` (mm, range ± ``X_RANGE_MM``,
 tolerance ``X_TOLERANCE_MM``) and ``theta`` (deg, the cell's yaw range, the Rotation
-mapping's tolerance), signals ``sensor1`` and ``sensor2`` each with the noise band the
-controller derives for Distance (3 σ of one combined reading from the reference readings'
-spread, never below one count), the initial Jacobian the service's default (1 on the
-diagonal: the bisecting line of each), and the reference recorded at setup from the same
-readings as the 1-D references: the rod at (0, 0), the cup at p_ref.
+mapping's tolerance), signals ``sensor1`` and ``sensor2`` with one noise band by the rule the
+controller derives Distance's with (3 σ of one combined reading, never below one count; σ from
+both sensors' reference readings pooled, :func:`noise_band`), the initial Jacobian the
+service's default (1 on the diagonal: the bisecting line of each), and the reference recorded
+at setup from the same readings as the 1-D references: the rod at (0, 0), the cup at p_ref.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,12 +65,16 @@ def nd_name(names: MappingNames) -> str:
     return "Alignment" + names.distance[len("Distance"):]
 
 
-def noise_band(readings: list[float] | np.ndarray, cfg: ControllerConfig) -> float:
-    """The Distance rule of :meth:`sim.controller.Controller.setup` for one sensor: 3 σ of one
-    combined reading from the reference readings' spread, never below one count."""
+def noise_band(readings: Sequence[list[float] | np.ndarray], cfg: ControllerConfig) -> float:
+    """The Distance rule of :meth:`sim.controller.Controller.setup` (3 σ of one combined
+    reading, never below one count) with σ of one reading from the spread of every sensor's
+    reference readings pooled, each about its own median: both are the same model, and a MAD
+    of 16 whole counts comes out at 0, 0.74, 1.48 or 2.22 (seeds 0-7) where the model's σ is
+    1.52, while 32 pooled give 1.48 in 7 of 8 (1.11 once)."""
+    pooled = np.concatenate([np.asarray(r, float) - np.median(np.asarray(r, float))
+                             for r in readings])
     factor = 1.0 if cfg.readings == 1 or cfg.aggregate == "mean" else 1.2
-    sigma = max(mr.spread_sigma(np.asarray(readings, float)) or 0.0, 0.5) * factor \
-        / math.sqrt(cfg.readings)
+    sigma = max(mr.spread_sigma(pooled) or 0.0, 0.5) * factor / math.sqrt(cfg.readings)
     return max(1.0, round(cfg.noise_band_sigmas * sigma, 2))
 
 
@@ -133,6 +138,7 @@ class Rod2dBrain(ServiceBrain):
             cc.record_reference(dist.id, 0.0, {"sensor1": ref["sensor1"]},
                                 note="rod at the reference, robot at p_ref")
 
+        band = noise_band([ref["sensor1"], ref["sensor2"]], cfg)
         reference = {"pose": [0.0, 0.0],
                      "readings": {"sensor1": list(ref["sensor1"]), "sensor2": list(ref["sensor2"])},
                      "note": "rod at the reference (0, 0), the cup at p_ref, yaw 0"}
@@ -146,10 +152,8 @@ class Rod2dBrain(ServiceBrain):
                                   tolerance=X_TOLERANCE_MM),
                              dict(name="theta", unit="deg", range_lo=ylo, range_hi=yhi,
                                   tolerance=cfg.rotation_tolerance)],
-                signals=[dict(name="s1", expression="sensor1", unit="counts",
-                              noise_band=noise_band(ref["sensor1"], cfg)),
-                         dict(name="s2", expression="sensor2", unit="counts",
-                              noise_band=noise_band(ref["sensor2"], cfg))],
+                signals=[dict(name="s1", expression="sensor1", unit="counts", noise_band=band),
+                         dict(name="s2", expression="sensor2", unit="counts", noise_band=band)],
                 description="The gripped rod at the reference: its offset across the belt and "
                             "its turn, from both sensors (issue 15)",
                 task_frame="conveyor", cell=self.names.cell,

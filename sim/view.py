@@ -10,7 +10,9 @@ The side panels show, live, each mapping's change function as the ChangeCal serv
 (its tuples by source, the current estimate) against the true curve of the simulated sensor,
 sensor 1's tracked offset over the executions (what the service applies against the cell's true
 drift), the success counters, and the controls of the cell (start/pause, speed, run N
-executions, new rod, scenario).
+executions, new rod, scenario). For a 2-D scenario (``rod-2d``) :mod:`sim.view_nd` adds the
+offset and turn at the cup and, in place of the Rotation plot, the loop's path in the (x, θ)
+plane and slices of the learned 2-D function.
 
 Run::
 

@@ -89,6 +89,22 @@ def test_the_slices_take_the_services_nulls_as_gaps() -> None:
     assert "aligned" in nd_label(0.0, 0.0, NdAlignment(1, ((0, 0),), 1, True, True))
 
 
+def test_make_runner_starts_the_2d_scenario_as_make_run_does(live_server) -> None:  # noqa: ANN001
+    from sim.view import make_runner
+
+    runner = make_runner(live_server.url, scenario="rod-2d", speed=60.0)
+    try:
+        assert runner.scenario == "rod-2d" and "rod-2d" in runner.scenarios
+        live = runner.nd_live()
+        assert live is not None and live.mapping == "Alignment/rod-2d"
+        true = runner.nd_true(1, np.array([-5.0, 0.0, 5.0]))
+        assert true.shape == (2, 3) and true[:, 1] == pytest.approx([0.0, 0.0])
+        assert true[1, 2] > 5.0 > abs(true[0, 2]), "a turn moves sensor 2, hardly sensor 1"
+        assert wait_until(lambda: runner.snapshot().counters.executions >= 1, timeout=60)
+    finally:
+        runner.close()
+
+
 def _rod2d_view(url: str, **kw: object) -> tuple[RealRunner, CellView]:
     from sim.controller import CellRunner
 
