@@ -160,9 +160,9 @@ class Rod2dBrain(ServiceBrain):
                 max_loop_steps=cfg.max_loop_steps, reference=reference)
         else:
             if rerecord or nd.reference is None:
-                # the SDK has no call for an n-D reference yet: the route itself
-                cc._request("POST", f"/nd-mappings/{nd.id}/reference", json=reference)
-                nd = cc.nd_mapping(nd.id)
+                nd = cc.record_nd_reference(nd.id, reference["pose"],
+                                            readings=reference["readings"],
+                                            note=reference["note"])
         self.nd_id = nd.id
         self.nd_mapping = nd
 

@@ -357,3 +357,16 @@ def test_a_retried_reading_is_answered_once(client: TestClient):
                         headers={"Idempotency-Key": "step-1"})
     assert first.status_code == again.status_code == 200 and first.json() == again.json()
     assert len(client.get(f"{API}/nd-loops/{loop['id']}").json()["steps"]) == 2
+
+
+def test_the_reference_route_names_its_own_fields(client):
+    """POST …/reference takes the reference itself: a refusal names ``pose`` or
+    ``readings.<channel>`` as sent, not the mapping body's ``reference.…``."""
+    m = client.post(f"{API}/nd-mappings", json=peg_mapping()).json()
+    r = client.post(f"{API}/nd-mappings/{m['id']}/reference",
+                    json={"pose": [0.0], "s_ref": [0.0, 0.0]})
+    assert r.status_code == 422 and [e["field"] for e in r.json()["errors"]] == ["pose"], r.text
+    r = client.post(f"{API}/nd-mappings/{m['id']}/reference",
+                    json={"pose": [0.0, 0.0], "readings": {"fx": 1.0}})
+    assert r.status_code == 422, r.text
+    assert [e["field"] for e in r.json()["errors"]] == ["readings.fy"], r.text

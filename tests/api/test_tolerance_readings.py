@@ -154,6 +154,21 @@ def test_offset_readings_before_a_slope_is_learned_leave_the_window(client, dist
     assert "slope" in ev["data"]["offset_note"]
 
 
+def test_an_offset_far_beyond_the_tolerance_is_not_used(client, distance):
+    """Readings at the reference that put the part 130 mm off are not what a right guess
+    leaves: the guess stays its tolerance window, and the event says why."""
+    learned(client, distance)
+    a = start(client, distance, {"sensor1": distance_signal(50.0)})
+    a = post(client, f"/attempts/{a['id']}/check",
+             {"right": True, "offset_readings": {"sensor1": distance_signal(130.0)}})
+    assert a["state"] == "learned" and a["measured_offset"] is None
+    t = [t for t in tuples_of(client, distance) if t["source"] == "confirmed_estimate"][0]
+    assert t["x"] == a["x_est"] and t["x_uncertainty"] == pytest.approx(distance["tolerance"])
+    [ev] = client.get(f"{API}/mappings/{distance['id']}/events",
+                      params={"kind": "attempt.checked"}).json()
+    assert "beyond the tolerance" in ev["data"]["offset_note"]
+
+
 def test_an_offset_read_beyond_the_range_keeps_the_tuple_inside_it(client, distance):
     learned(client, distance)
     a = start(client, distance, {"sensor1": S_REF - 5000.0})   # clamped at the range's end

@@ -545,7 +545,11 @@ def test_an_offset_at_the_reference_is_read_through_the_function(slope, offset, 
     got = offset_at_reference(fn, slope * offset, sigma, tolerance=tol, x_est=x_est,
                               lo=-240.0, hi=240.0)
     spread = sigma / abs(slope)
-    if spread < tol / np.sqrt(3.0):
+    if spread < tol / np.sqrt(3.0) and abs(offset) > tol + 3.0 * spread + 1e-9:
+        assert got.offset is None and got.uncertainty == tol and "beyond" in got.reason
+    elif spread < tol / np.sqrt(3.0) and abs(offset) >= tol + 3.0 * spread - 1e-9:
+        pass   # at the edge: either answer
+    elif spread < tol / np.sqrt(3.0):
         # within ± the tolerance, and the part within the range
         want = min(max(offset, -tol, -240.0 - x_est), tol, 240.0 - x_est)
         assert got.offset == pytest.approx(want, abs=1e-9)

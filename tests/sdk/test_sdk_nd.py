@@ -81,3 +81,22 @@ def test_a_failed_controller_aborts_and_refusals_are_errors(cc: ChangeCal):
         peghole.PegAtHole.at_reference(1.0, 2.0), rng), "source": "manual_guidance"}])
     assert stored == 1 and cc.nd_tuples("Peg")[0]["source"] == "manual_guidance"
     assert cc.nd_mapping("Peg").active_tuples == 1
+
+
+def test_the_reference_recorded_after_creation(cc: ChangeCal):
+    """A mapping created without a reference gets one from the SDK (readings or the signal
+    vector); a call with neither, or a pose of the wrong length, is refused by its field."""
+    rng = np.random.default_rng(3)
+    cc.create_nd_mapping("Peg later", COORDINATES, SIGNALS)
+    assert cc.nd_mapping("Peg later").reference is None
+    ref = ft(peghole.PegAtHole.at_reference(0.0, 0.0), rng, 16)
+    m = cc.record_nd_reference("Peg later", [0.0, 0.0], readings=ref, note="peg seated")
+    assert m.reference is not None and m.reference["pose"] == [0.0, 0.0]
+    assert m.reference["note"] == "peg seated"
+    m = cc.record_nd_reference("Peg later", [0.0, 0.0], s_ref=[0.1, -0.2])
+    assert m.reference["s_ref"] == pytest.approx([0.1, -0.2])
+    with pytest.raises(ValidationError):
+        cc.record_nd_reference("Peg later", [0.0, 0.0])
+    with pytest.raises(ValidationError) as err:
+        cc.record_nd_reference("Peg later", [0.0], s_ref=[0.0, 0.0])
+    assert "pose" in str(err.value)

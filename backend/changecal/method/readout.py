@@ -175,7 +175,9 @@ def offset_at_reference(fn: FittedFunction, s: float, sigma: float, *, tolerance
     ``tolerance`` and so that ``x_est + offset`` stays in the range [lo, hi] (the part is in
     it: beyond is the noise); its σ is ``sigma / |slope at the reference|``. It is measured only where
     that σ is below a window of ± the tolerance's (``tolerance / √3``) and the function has
-    learned a slope (``OFFSET_MIN_TUPLES``); otherwise the right guess stays the window."""
+    learned a slope (``OFFSET_MIN_TUPLES``), and never from an offset beyond the tolerance by
+    more than 3 σ (no right guess leaves the part there); otherwise the right guess stays the
+    window."""
     if not (math.isfinite(s) and math.isfinite(sigma) and sigma >= 0):
         raise ValueError("the signal and its σ must be finite (σ >= 0)")
     if not (math.isfinite(tolerance) and tolerance > 0):
@@ -189,5 +191,12 @@ def offset_at_reference(fn: FittedFunction, s: float, sigma: float, *, tolerance
         return MeasuredOffset(None, tolerance, f"the readings' spread at the reference "
                               f"(±{spread:.3g}) is no narrower than the tolerance window's "
                               f"(±{tolerance / math.sqrt(3.0):.3g}); send more readings")
-    offset = min(max(float(fn.inverse(s)), -tolerance, lo - x_est), tolerance, hi - x_est)
+    raw = float(fn.inverse(s))
+    if abs(raw) > tolerance + 3.0 * spread:
+        # no right guess leaves the part there: the readings were not of the part at the
+        # reference (or the function is off there); learning the clamp would invent a point
+        return MeasuredOffset(None, tolerance, f"the readings at the reference read an offset of "
+                              f"{raw:+.3g}, beyond the tolerance ±{tolerance:.3g} by more than "
+                              f"3 σ: not used (was the part held at the reference?)")
+    offset = min(max(raw, -tolerance, lo - x_est), tolerance, hi - x_est)
     return MeasuredOffset(offset, math.sqrt(3.0) * spread, "measured")

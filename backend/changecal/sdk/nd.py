@@ -21,7 +21,13 @@ from collections.abc import Mapping as _MappingABC
 from dataclasses import dataclass, field
 from typing import Any
 
-from changecal.sdk.errors import ChangeCalError, ConflictError, FieldError, NotFoundError
+from changecal.sdk.errors import (
+    ChangeCalError,
+    ConflictError,
+    FieldError,
+    NotFoundError,
+    ValidationError,
+)
 from changecal.sdk.handles import Client
 from changecal.sdk.http import HttpClient
 from changecal.sdk.results import _build
@@ -247,6 +253,22 @@ class NdAPI(HttpClient):
         body = {"name": name, "coordinates": [dict(c) for c in coordinates],
                 "signals": [dict(s) for s in signals], **settings}
         return _build(NdMapping, self._request("POST", "/nd-mappings", json=body))
+
+    def record_nd_reference(self, mapping: NdMappingRef, pose: Sequence[float], *,
+                            readings: Readings | None = None,
+                            s_ref: Sequence[float] | None = None, note: str = "") -> NdMapping:
+        """Record the reference of an n-D mapping: the ``pose`` (one number per coordinate)
+        and either the raw ``readings`` there (per channel, one number or a list) or the
+        signal vector ``s_ref`` itself."""
+        if (readings is None) == (s_ref is None):
+            raise ValidationError("give readings or s_ref (one of them)")
+        body: dict[str, Any] = {"pose": [_num(p) for p in pose], "note": note}
+        if readings is not None:
+            body["readings"] = _readings(readings)
+        else:
+            body["s_ref"] = [_num(v) for v in s_ref or ()]
+        return _build(NdMapping, self._request(
+            "POST", f"/nd-mappings/{self._nd_id(mapping)}/reference", json=body))
 
     def nd_mapping(self, mapping: NdMappingRef) -> NdMapping:
         return _build(NdMapping, self._request("GET", f"/nd-mappings/{self._nd_id(mapping)}"))

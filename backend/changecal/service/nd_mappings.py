@@ -207,8 +207,14 @@ class NdMappings:
 
     def record_nd_reference(self, mapping_id: int, body: sc.NdReferenceIn, *, actor: str,
                             idem: IdempotencyKey | None = None) -> sc.NdMappingPublic:
-        return self.update_nd_mapping(mapping_id, sc.NdMappingUpdate(reference=body),
-                                      actor=actor, idem=idem)
+        try:
+            return self.update_nd_mapping(mapping_id, sc.NdMappingUpdate(reference=body),
+                                          actor=actor, idem=idem)
+        except (Invalid, Conflict) as exc:
+            # the route's body is the reference itself: name its fields as sent
+            exc.field = _unprefixed(exc.field)
+            exc.errors = [(_unprefixed(f), msg) for f, msg in exc.errors]
+            raise
 
     # ------------------------------------------------------------------ tuples
 
@@ -264,3 +270,10 @@ class NdMappings:
                 include_inactive=include_inactive, limit=limit, offset=offset)]
 
         return self.uow.read(work)
+
+
+def _unprefixed(field: str | None) -> str | None:
+    """``reference.pose`` → ``pose``: a field of the reference route's own body."""
+    if field is not None and field.startswith("reference."):
+        return field[len("reference."):]
+    return field

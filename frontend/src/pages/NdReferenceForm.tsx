@@ -34,7 +34,7 @@ export function NdReferenceForm({ m, onRecorded }: { m: NdMapping; onRecorded: (
     } catch (err) {
       if (err instanceof ApiError && err.errors.length) {
         const named = serverProblems(err, { pose: "the pose", readings: "the readings", s_ref: "the signals" }, {}, {});
-        // a channel the reference lacks is named as in a mapping's body (reference.readings.fy)
+        // the route names its own body's fields (readings.fy); a mapping's body prefixes reference.
         const by = Object.fromEntries(Object.entries(named).map(([k, p]) => [k.replace(/^reference\./, ""), p]));
         setProblems(by);
         setSummary(`Not recorded: ${Object.values(by).map((p) => p.message).join("; ")}`);
