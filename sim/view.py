@@ -74,7 +74,7 @@ GANTRY = (120, 128, 140)
 
 class ViewRunner(Protocol):
     """What the view drives. :class:`RealRunner` adapts the simulated cell's
-    ``sim.controller.CellRunner`` to it; ``sim.fake_cell.FakeCell`` offers it directly.
+    ``sim.runner.CellRunner`` to it; ``sim.fake_cell.FakeCell`` offers it directly.
     A runner may also offer ``sensor1_track()`` (see :meth:`RealRunner.sensor1_track`) for the
     offset plot."""
 
@@ -100,7 +100,7 @@ class ViewRunner(Protocol):
 
 
 class RealRunner:
-    """The simulated cell (``sim.controller.CellRunner``) as the view drives it.
+    """The simulated cell (``sim.runner.CellRunner``) as the view drives it.
 
     Start runs executions continuously, Pause freezes the simulated clock (mid-motion), Run N
     queues N executions and stops after them, New rod queues one more execution. A scenario
@@ -1151,7 +1151,7 @@ def make_runner(url: str | None, *, fake: bool = False, seed: int = 0, speed: fl
     """The simulated cell, running continuously in real time; the scripted fake cell when
     ``fake`` (or when there is no service to talk to: the real cell needs one)."""
     if not fake and url:
-        from sim.controller import CellRunner
+        from sim.runner import CellRunner
 
         runner = RealRunner(CellRunner(url, scenario, realtime=True, speed=speed, seed=seed))
         runner.start()

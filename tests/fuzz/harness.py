@@ -15,7 +15,8 @@ Excluded, with the reason:
   name a channel; ``range_lo < range_hi``; guidance only when the estimate was wrong; ``s`` or
   ``readings`` but not both; readings must name the mapping's channels; a position or an x
   inside the mapping's range; a tolerance at most the range span; a measured offset only
-  with a right check, within the tolerance and keeping x inside the range; a reference
+  with a right check, within the tolerance and keeping x inside the range (offset readings
+  likewise, and not with a measured offset); a reference
   reading's ``mapping`` must exist, be in the cell and have a reference with a reading of each
   channel, its ``x_uncertainty`` needs such a mapping reading the channel alone, its
   ``pose_sigma`` may name only channels that were sent; a mappings file's ``file`` must be
@@ -61,7 +62,10 @@ SEMANTIC_FIELDS = {"signal", "range_lo", "range_hi", "guidance", "s", "readings"
                    # n-D mappings: each coordinate's range_lo < range_hi and tolerance, each
                    # signal's expression, m >= n, the Jacobian's shape and rank, a pose and
                    # s_ref of the mapping's lengths, a reference's readings or s_ref
-                   "coordinates", "signals", "initial_jacobian", "reference", "s_ref"}
+                   "coordinates", "signals", "initial_jacobian", "reference", "s_ref",
+                   # the n-D reference route's own body (its pose of the mapping's length);
+                   # offset readings only with a right check, not with measured_offset
+                   "pose", "offset_readings"}
 
 
 def _error_fields(body: object) -> list[str]:

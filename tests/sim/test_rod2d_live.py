@@ -9,7 +9,7 @@ import pytest
 
 from changecal.sdk import ChangeCal
 from sim.cell import Cell
-from sim.controller import DEFAULT_CONTROLLER, CellRunner, Controller, MappingNames
+from sim.controller import DEFAULT_CONTROLLER, Controller, MappingNames
 from sim.rod2d_controller import (
     X_RANGE_MM,
     X_TOLERANCE_MM,
@@ -17,6 +17,7 @@ from sim.rod2d_controller import (
     Rod2dController,
     nd_name,
 )
+from sim.runner import CellRunner
 from sim.scenarios import get_scenario
 
 EXECUTIONS = 60

@@ -168,7 +168,7 @@ def test_the_plots_axis_says_the_signal_unit_it_was_given() -> None:
 
 
 def test_real_runner_runs_n_executions_then_stops(live_server) -> None:  # noqa: ANN001
-    from sim.controller import CellRunner
+    from sim.runner import CellRunner
 
     runner = RealRunner(CellRunner(live_server.url, "paper", realtime=True, speed=60.0, seed=3))
     try:
@@ -323,7 +323,8 @@ def test_the_view_renders_in_headless_chromium(live_server, tmp_path) -> None:  
 def test_a_scenario_chosen_during_a_guidance_step_says_what_it_waits_for(live_server) -> None:  # noqa: ANN001
     """Issue 13, point 6: the change waits behind the execution under way, and the status says
     so (and says that the robot waits for a person, not that it holds the rod)."""
-    from sim.controller import CellRunner, SimulatedPerson
+    from sim.controller import SimulatedPerson
+    from sim.runner import CellRunner
     from sim.view import status_markdown
 
     inner = CellRunner(live_server.url, "manual", realtime=True, speed=60.0, seed=3)

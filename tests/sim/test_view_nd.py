@@ -106,7 +106,7 @@ def test_make_runner_starts_the_2d_scenario_as_make_run_does(live_server) -> Non
 
 
 def _rod2d_view(url: str, **kw: object) -> tuple[RealRunner, CellView]:
-    from sim.controller import CellRunner
+    from sim.runner import CellRunner
 
     runner = RealRunner(CellRunner(url, "rod-2d", realtime=True, speed=kw.pop("speed", 60.0),
                                    seed=2))

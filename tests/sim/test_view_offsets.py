@@ -237,7 +237,7 @@ def test_the_fake_cell_shows_its_drift_only() -> None:
 
 def test_the_view_plots_the_offsets_the_service_applies(live_server) -> None:  # noqa: ANN001
     from changecal.sdk import ChangeCal
-    from sim.controller import CellRunner
+    from sim.runner import CellRunner
 
     n = 8
     runner = RealRunner(CellRunner(live_server.url, "paper", realtime=False, seed=3))
