@@ -13,12 +13,12 @@ from sim.cell import Cell
 from sim.controller import (
     DEFAULT_CONTROLLER,
     PAPER_CONTROLLER,
-    CellRunner,
     Controller,
     MappingNames,
     ServiceBrain,
     SimulatedPerson,
 )
+from sim.runner import CellRunner
 from sim.scenarios import get_scenario
 
 
