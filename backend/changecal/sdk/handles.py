@@ -202,6 +202,10 @@ class CorrectiveLoop:
     context manager, a loop left running by an exception is aborted.
     """
 
+    #: where the service keeps such loops, and how their state is read (an n-D loop: its own)
+    _path = "/loops"
+    _info_type: Any = LoopInfo
+
     def __init__(self, client: Client, info: LoopInfo) -> None:
         self._client = client
         self._info = info
@@ -240,7 +244,7 @@ class CorrectiveLoop:
                           tuples_learned=i.tuples_learned, reason=i.reason, message=i.message)
 
     def __repr__(self) -> str:
-        return f"<CorrectiveLoop {self.id} status={self.status} moves={self._info.moves}>"
+        return f"<{type(self).__name__} {self.id} status={self.status} moves={self._info.moves}>"
 
     def __iter__(self) -> Iterator[float]:
         while self.running:
@@ -259,10 +263,10 @@ class CorrectiveLoop:
 
         The readings name the move they follow (``after_move``), so a second call for one move
         is a :class:`ConflictError` instead of a second step of the loop."""
-        data = self._client._request("POST", f"/loops/{self.id}/readings",
+        data = self._client._request("POST", f"{self._path}/{self.id}/readings",
                                      json={"readings": _readings(readings),
                                            "after_move": self._info.moves + 1})
-        self._info = LoopInfo.from_json(data)
+        self._info = self._info_type.from_json(data)
         self._observed = True
         return self._info
 
@@ -270,15 +274,16 @@ class CorrectiveLoop:
         """Stop the loop (nothing is learned); a no-op for a loop that has ended."""
         if self.running:
             try:
-                data = self._client._request("POST", f"/loops/{self.id}/abort",
+                data = self._client._request("POST", f"{self._path}/{self.id}/abort",
                                              json={"reason": reason})
-                self._info = LoopInfo.from_json(data)
+                self._info = self._info_type.from_json(data)
             except ConflictError:
                 self.refresh()
         return self.result
 
     def refresh(self) -> LoopInfo:
-        self._info = LoopInfo.from_json(self._client._request("GET", f"/loops/{self.id}"))
+        self._info = self._info_type.from_json(
+            self._client._request("GET", f"{self._path}/{self.id}"))
         return self._info
 
     def run(self, move: Any, read: Any) -> LoopResult:

@@ -16,19 +16,17 @@ from the 1-D ones: an n-D mapping is a resource of its own, ``/nd-mappings``).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
 from collections.abc import Mapping as _MappingABC
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from changecal.sdk.errors import (
-    ChangeCalError,
-    ConflictError,
     FieldError,
     NotFoundError,
     ValidationError,
 )
-from changecal.sdk.handles import Client
+from changecal.sdk.handles import CorrectiveLoop
 from changecal.sdk.http import HttpClient
 from changecal.sdk.results import _build
 from changecal.sdk.wire import Readings, _num, _readings
@@ -120,34 +118,13 @@ class NdLoopResult:
         return self.status != "running"
 
 
-class NdCorrectiveLoop:
-    """A live n-D corrective loop. Iterate for the move vectors; observe after each move.
-    Used as a context manager, a loop left running by an exception is aborted."""
+class NdCorrectiveLoop(CorrectiveLoop):
+    """A live n-D corrective loop: the 1-D loop's handle (iterate for the moves, observe after
+    each, abort; a context manager aborts a loop left running by an exception), on
+    ``/nd-loops``, whose moves and correction are vectors."""
 
-    def __init__(self, client: Client, info: NdLoopInfo) -> None:
-        self._client = client
-        self._info = info
-        self._observed = True
-
-    @property
-    def info(self) -> NdLoopInfo:
-        return self._info
-
-    @property
-    def id(self) -> int:
-        return self._info.id
-
-    @property
-    def status(self) -> str:
-        return self._info.status
-
-    @property
-    def running(self) -> bool:
-        return self._info.status == "running"
-
-    @property
-    def move(self) -> Vector | None:
-        return self._info.move
+    _path = "/nd-loops"
+    _info_type = NdLoopInfo
 
     @property
     def result(self) -> NdLoopResult:
@@ -156,60 +133,6 @@ class NdCorrectiveLoop:
                             moves=i.moves, correction=i.correction,
                             tuples_learned=i.tuples_learned, tuples_dropped=i.tuples_dropped,
                             reason=i.reason, message=i.message)
-
-    def __repr__(self) -> str:
-        return f"<NdCorrectiveLoop {self.id} status={self.status} moves={self._info.moves}>"
-
-    def __iter__(self) -> Iterator[Vector]:
-        while self.running:
-            if not self._observed:
-                raise ConflictError(f"n-D corrective loop {self.id}: call loop.observe(readings) "
-                                    "after each move before asking for the next one")
-            move = self._info.move
-            if move is None:
-                return
-            self._observed = False
-            yield move
-
-    def observe(self, readings: Readings) -> NdLoopInfo:
-        """The readings after the last move; the service answers the next move, or the end."""
-        data = self._client._request("POST", f"/nd-loops/{self.id}/readings",
-                                     json={"readings": _readings(readings),
-                                           "after_move": self._info.moves + 1})
-        self._info = NdLoopInfo.from_json(data)
-        self._observed = True
-        return self._info
-
-    def abort(self, reason: str = "") -> NdLoopResult:
-        """Stop the loop (nothing is learned); a no-op for a loop that has ended."""
-        if self.running:
-            try:
-                self._info = NdLoopInfo.from_json(self._client._request(
-                    "POST", f"/nd-loops/{self.id}/abort", json={"reason": reason}))
-            except ConflictError:
-                self.refresh()
-        return self.result
-
-    def refresh(self) -> NdLoopInfo:
-        self._info = NdLoopInfo.from_json(self._client._request("GET", f"/nd-loops/{self.id}"))
-        return self._info
-
-    def run(self, move: Any, read: Any) -> NdLoopResult:
-        """Drive the whole loop: ``move(delta_vector)`` and ``read() -> readings``."""
-        for delta in self:
-            move(delta)
-            self.observe(read())
-        return self.result
-
-    def __enter__(self) -> NdCorrectiveLoop:
-        return self
-
-    def __exit__(self, exc_type: Any, *_: Any) -> None:
-        if exc_type is not None and self.running:
-            try:
-                self.abort(f"controller error: {exc_type.__name__}")
-            except ChangeCalError:
-                pass
 
 
 NdMappingRef = int | str | NdMapping

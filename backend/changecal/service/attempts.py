@@ -28,12 +28,11 @@ from changecal.service.common import (
     fmt,
     learn_noise,
     require_case,
-    require_reference,
 )
 from changecal.service.drift_monitor import DriftMonitor
-from changecal.service.estimates import Estimates
+from changecal.service.estimates import Estimates, relative_signal
 from changecal.service.learning import add_tuple
-from changecal.service.offsets import Applied, applied_offsets
+from changecal.service.offsets import Applied
 from changecal.service.uow import IdempotencyKey, UnitOfWork
 
 
@@ -263,9 +262,7 @@ class Attempts:
         """The remaining offset a right guess's part shows at the reference pose, from the
         function as it stands before the guess is learned (:func:`method.offset_at_reference`)."""
         combined, s_raw = combine(mapping, readings, field="offset_readings")
-        _p_ref, s_ref = require_reference(mapping)
-        applied = applied_offsets(session, mapping)
-        s = finite(s_raw - applied.offset_s - s_ref, "offset_readings")
+        s, _ = relative_signal(session, mapping, s_raw, field="offset_readings")
         sigma = error_band(mapping, max(1, combined.used), combined.sigma_one) / NOISE_ERROR_SIGMAS
         return method.offset_at_reference(self.fits.fitted(session, mapping), s, sigma,
                                           tolerance=mapping.tolerance, x_est=x_est,

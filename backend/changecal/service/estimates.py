@@ -16,8 +16,18 @@ from changecal import schemas as sc
 from changecal.method import readings as mr
 from changecal.service.caches import Fits
 from changecal.service.common import Seen, combine, error_band, finite, readings_advice, require_reference
-from changecal.service.offsets import applied_offsets
+from changecal.service.offsets import Applied, applied_offsets
 from changecal.service.uow import UnitOfWork
+
+
+def relative_signal(session: Session, mapping: m.Mapping, s_raw: float, *,
+                    sensors: dict[str, float] | None = None, field: str = "readings"
+                    ) -> tuple[float, Applied]:
+    """The signal relative to the mapping's reference, the cell's applied sensor offsets
+    taken out (``sensors``: as read with the mapping, if it was), and those offsets."""
+    _, s_ref = require_reference(mapping)
+    applied = applied_offsets(session, mapping, sensors)
+    return finite(s_raw - applied.offset_s - s_ref, field), applied
 
 
 class Estimates:
@@ -34,9 +44,8 @@ class Estimates:
         """``sensors``: the cell's applied offsets, if read with the mapping."""
         combined, s_raw = combine(mapping, readings)
         self.seen.saw(mapping, combined.values, source)  # also before the first reference exists
-        p_ref, s_ref = require_reference(mapping)
-        applied = applied_offsets(session, mapping, sensors)
-        s = finite(s_raw - applied.offset_s - s_ref, "readings")
+        p_ref, _ = require_reference(mapping)
+        s, applied = relative_signal(session, mapping, s_raw, sensors=sensors)
         fn = self.fits.fitted(session, mapping)
         est = method.estimate(fn, s, noise_band=mapping.noise_band, lo=mapping.range_lo,
                               hi=mapping.range_hi,
